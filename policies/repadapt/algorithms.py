@@ -1,0 +1,296 @@
+"""The paper's equations and algorithm lines, each in one named function.
+
+Equations (section 4.1): :func:`negative_cosine_similarity` (d), :func:`contrastive_loss` (L_E),
+:func:`adversarial_losses` (L_GD and the generator's reward), plus :func:`behaviour_cloning_loss`
+(ours). Algorithms: :func:`algorithm1_step` (Algorithm 1, lines 7-10), :func:`algorithm2_branch`
+(Algorithm 2, lines 9-10), :func:`algorithm2_review_step` (lines 11-14) and
+:func:`algorithm2_target_step` (lines 16-19).
+
+Everything works on :class:`StepBatch`: normalised, zero-padded states and expert actions with
+masks that mark each sample's own task dimensions. No LeRobot imports here.
+
+Line 11 of both algorithms ("update the parameters of E, G and D") and line 12/22 ("update the
+policy with the reward") are one optimizer step on the summed loss: the terms are routed so that
+D's loss reaches only D and G's loss only E and G (see :func:`adversarial_losses`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor
+from torch.func import functional_call
+
+from .networks import Discriminator, RepAdaptNetworks
+
+
+@dataclass
+class StepBatch:
+    """One training batch as the objectives see it.
+
+    Attributes:
+        state: (B, S) normalised states, zero beyond each sample's own state dimension.
+        action: (B, A) normalised expert actions â, zero beyond each sample's own action dimension.
+        state_mask: (B, S) 1.0 on the sample's own state dimensions, 0.0 on padding.
+        action_mask: (B, A) 1.0 on the sample's own action dimensions, 0.0 on padding.
+        task_ids: (B,) index of each sample's task in the policy's task list.
+    """
+
+    state: Tensor
+    action: Tensor
+    state_mask: Tensor
+    action_mask: Tensor
+    task_ids: Tensor
+
+    def select(self, keep: Tensor) -> StepBatch:
+        return StepBatch(
+            self.state[keep],
+            self.action[keep],
+            self.state_mask[keep],
+            self.action_mask[keep],
+            self.task_ids[keep],
+        )
+
+    def __len__(self) -> int:
+        return self.state.shape[0]
+
+
+@dataclass
+class StepLosses:
+    """The summed loss of one step and its terms (scalars; only ``total`` is back-propagated)."""
+
+    total: Tensor
+    contrastive: Tensor
+    generator: Tensor
+    discriminator: Tensor
+    bc: Tensor
+    d_accuracy: Tensor
+
+
+# ---------------------------------------------------------------------------------------------
+# Equations of section 4.1
+# ---------------------------------------------------------------------------------------------
+
+
+def negative_cosine_similarity(z_x: Tensor, z_y: Tensor) -> Tensor:
+    """d(z_x, z_y) = -(z_x . z_y) / (||z_x|| ||z_y||), paper section 4.1.1 (over the last dim).
+
+    The extracted text drops the minus sign; the paper calls d a *negative* cosine similarity and
+    minimises it for same-task pairs. Broadcasts like ``F.cosine_similarity``.
+    """
+    return -F.cosine_similarity(z_x, z_y, dim=-1)
+
+
+def contrastive_loss(
+    z_x: Tensor, z_y: Tensor, same_task: Tensor | bool, pair_mask: Tensor | None = None
+) -> Tensor:
+    """L_E(z_x, z_y) = 1[x=y] d(z_x, z_y) + 1[x!=y] (-d(z_x, z_y)), paper section 4.1.1.
+
+    The second member of each pair goes through stop-gradient (``z_y.detach()``), as the paper
+    does for the noisy copy (section 4.1.3, Algorithm 1 line 8) and for the other task's
+    embedding (Algorithm 2 lines 12 and 17): gradients reach E only through ``z_x``.
+
+    ``z_x`` and ``z_y`` broadcast against each other (pass ``z[:, None]`` and ``z_other[None]``
+    for all pairs of two sets); ``same_task`` is the indicator 1[x=y] per pair (or one bool for
+    all). The loss is the mean over the pairs, or over the pairs where ``pair_mask`` is true;
+    with no such pair it is 0.
+    """
+    d = negative_cosine_similarity(z_x, z_y.detach())
+    same = torch.as_tensor(same_task, device=d.device)
+    per_pair = torch.where(same, d, -d)
+    if pair_mask is None:
+        return per_pair.mean() if per_pair.numel() else per_pair.sum()
+    weight = pair_mask.to(per_pair.dtype)
+    return (per_pair * weight).sum() / weight.sum().clamp(min=1.0)
+
+
+def adversarial_losses(
+    discriminator: Discriminator, expert_action: Tensor, agent_action: Tensor, state: Tensor | None = None
+) -> tuple[Tensor, Tensor, Tensor]:
+    """L_GD of paper section 4.1.2 as (D's loss, G's loss, D's accuracy).
+
+    The paper writes min_G max_D E[log D(a)] + E[log(1 - D(â))] with the reward r = log D(â), in
+    which the reward cannot depend on G: a typo. We take D as the probability that an action is
+    the expert's, so D maximises log D(â) + log(1 - D(a)) and G's reward is r = log D(a) for its
+    own action a = G(E(s)). Since a is differentiable, the "RL-based policy gradient" is the
+    deterministic policy gradient through D: G's loss is -log D(G(E(s))) (the non-saturating GAN
+    loss). Logs of sigmoids are computed from logits (``logsigmoid``) for stability.
+
+    Routing: D's loss sees ``agent_action.detach()``, so it reaches only D's parameters. G's loss
+    calls D through ``torch.func.functional_call`` with detached parameters, so it reaches only
+    what produced ``agent_action`` (E and G), never D. One optimizer on the sum of both therefore
+    plays the min-max game.
+
+    Args:
+        discriminator: D, returning logits.
+        expert_action: (B, A) expert actions â.
+        agent_action: (B, A) generated actions a = G(E(s)), still attached to E and G.
+        state: (B, S) states when D scores (state, action) pairs, else None.
+    """
+    state_in = None if state is None else state.detach()
+    logit_expert = discriminator(expert_action, state_in)
+    logit_agent = discriminator(agent_action.detach(), state_in)
+    loss_d = -(F.logsigmoid(logit_expert).mean() + F.logsigmoid(-logit_agent).mean())
+
+    frozen = {name: p.detach() for name, p in discriminator.named_parameters()}
+    logit_for_g = functional_call(discriminator, frozen, (agent_action, state_in))
+    loss_g = -F.logsigmoid(logit_for_g).mean()
+
+    correct = torch.cat([(logit_expert > 0), (logit_agent < 0)]).float()
+    return loss_d, loss_g, correct.mean().detach()
+
+
+def behaviour_cloning_loss(agent_action: Tensor, expert_action: Tensor, action_mask: Tensor) -> Tensor:
+    """Masked mean squared error between G's and the expert's actions (not in the paper).
+
+    Averaged over each sample's own action dimensions only. The probe found the adversarial
+    objective alone learns almost nothing offline; ``bc_weight`` scales this term, 0 disables it.
+    """
+    sq = (agent_action - expert_action).pow(2) * action_mask
+    return sq.sum() / action_mask.sum().clamp(min=1.0)
+
+
+def noisy_state_copy(state: Tensor, state_mask: Tensor, noise_std: float) -> Tensor:
+    """s' = s + mu with mu ~ N(0, noise_std^2), paper section 4.1.3 (paper: N(0, 1)).
+
+    Noise lands on the sample's own state dimensions only; padding stays zero. Draws from the
+    global torch RNG, which LeRobot's ``set_seed`` seeds and its checkpoints save.
+    """
+    return state + noise_std * torch.randn_like(state) * state_mask
+
+
+# ---------------------------------------------------------------------------------------------
+# Algorithms
+# ---------------------------------------------------------------------------------------------
+
+
+def _imitation_terms(
+    nets: RepAdaptNetworks, batch: StepBatch, z: Tensor, bc_weight: float
+) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """a = G(z) and the L_GD and BC terms on it; returns (a, loss_d, loss_g, bc, d_accuracy)."""
+    agent_action = nets.generator(z) * batch.action_mask
+    state = batch.state if nets.discriminator.use_state else None
+    loss_d, loss_g, accuracy = adversarial_losses(nets.discriminator, batch.action, agent_action, state)
+    bc = behaviour_cloning_loss(agent_action, batch.action, batch.action_mask)
+    return agent_action, loss_d, loss_g, bc, accuracy
+
+
+def _zero_losses(nets: RepAdaptNetworks) -> StepLosses:
+    """All-zero losses still attached to every parameter (so ``backward`` works and does nothing)."""
+    zero = sum(p.sum() for p in nets.parameters()) * 0.0
+    z = zero.detach()
+    return StepLosses(zero, z, z, z, z, z)
+
+
+def algorithm1_step(
+    nets: RepAdaptNetworks, batch: StepBatch, noise_std: float, bc_weight: float
+) -> StepLosses:
+    """One iteration of Algorithm 1 (training on the source task), lines 7-10.
+
+    line 7:  z = E(s)
+    line 8:  z' = stopgrad(E(s + mu))       (the noisy copy is never fed to G)
+    line 9:  a = G(z)
+    line 10: L = L_E(z, z') + L_GD(â, a)    (+ bc_weight * BC, ours)
+
+    A batch with several tasks is joint training (a baseline, not in the paper): besides the
+    noise-copy positives, every pair of samples of different tasks is a negative pair, the second
+    member under stop-gradient. Positive and negative pairs are averaged separately and summed,
+    so the B^2 negative pairs do not drown the B positive ones.
+    """
+    z = nets.encoder(batch.state)
+    with torch.no_grad():
+        z_noisy = nets.encoder(noisy_state_copy(batch.state, batch.state_mask, noise_std))
+    loss_e = contrastive_loss(z, z_noisy, True)
+    different = batch.task_ids[:, None] != batch.task_ids[None, :]
+    if bool(different.any()):
+        loss_e = loss_e + contrastive_loss(z[:, None], z[None, :], False, pair_mask=different)
+    _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, batch, z, bc_weight)
+    total = loss_e + loss_g + loss_d + bc_weight * bc
+    return StepLosses(total, loss_e.detach(), loss_g.detach(), loss_d.detach(), bc.detach(), accuracy)
+
+
+def algorithm2_branch(review_prob: float, generator: torch.Generator | None = None) -> bool:
+    """Algorithm 2, lines 9-10: n ~ U(0, 1); review the source task if n < lambda.
+
+    ``review_prob`` is lambda (paper: 0.1). lambda = 0 never reviews (plain fine-tuning on the
+    target); lambda = 1 always reviews. Draws from ``generator`` or the global torch RNG.
+    """
+    n = torch.rand((), generator=generator).item()
+    return n < review_prob
+
+
+def _algorithm2_step(
+    nets: RepAdaptNetworks,
+    batch: StepBatch,
+    learned: Tensor,
+    noise_std: float,
+    bc_weight: float,
+    positive_pairs: bool,
+) -> StepLosses:
+    """Shared body of Algorithm 2's two branches: learn the ``learned`` samples, repel the rest.
+
+    z = E(s_learned); z_other = stopgrad(E(s_other)); a = G(z);
+    L = L_E(z, z_other) + L_GD(â_learned, a)  (+ positives, + BC, see the callers).
+    """
+    if not bool(learned.any()):
+        return _zero_losses(nets)
+    mine, other = batch.select(learned), batch.select(~learned)
+    z = nets.encoder(mine.state)
+    loss_e = torch.zeros((), device=z.device)
+    if len(other) > 0:
+        with torch.no_grad():
+            z_other = nets.encoder(other.state)
+        loss_e = loss_e + contrastive_loss(z[:, None], z_other[None, :], False)
+    if positive_pairs:
+        with torch.no_grad():
+            z_noisy = nets.encoder(noisy_state_copy(mine.state, mine.state_mask, noise_std))
+        loss_e = loss_e + contrastive_loss(z, z_noisy, True)
+    _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, mine, z, bc_weight)
+    total = loss_e + loss_g + loss_d + bc_weight * bc
+    return StepLosses(total, loss_e.detach(), loss_g.detach(), loss_d.detach(), bc.detach(), accuracy)
+
+
+def algorithm2_review_step(
+    nets: RepAdaptNetworks,
+    batch: StepBatch,
+    is_source: Tensor,
+    noise_std: float,
+    bc_weight: float,
+    positive_pairs: bool,
+) -> StepLosses:
+    """Algorithm 2, review branch (lines 11-14): relearn the source task.
+
+    line 11: z_S = E(s_S)
+    line 12: z_T = stopgrad(E(s_T))
+    line 13: a_S = G(z_S)
+    line 14: L = L_E(z_S, z_T) + L_GD(â_S, a_S)    (x != y: source and target pushed apart)
+
+    The source and target samples are the batch's own (``is_source`` marks them); every
+    (source, target) pair is a negative pair. Departure: with ``positive_pairs`` the noise-copy
+    positive term of Algorithm 1 is added, L_E(z_S, stopgrad(E(s_S + mu))); the paper's
+    Algorithm 2 has negatives only, under which the embedding can only repel. Plus
+    ``bc_weight`` * BC as in Algorithm 1.
+    """
+    return _algorithm2_step(nets, batch, is_source, noise_std, bc_weight, positive_pairs)
+
+
+def algorithm2_target_step(
+    nets: RepAdaptNetworks,
+    batch: StepBatch,
+    is_source: Tensor,
+    noise_std: float,
+    bc_weight: float,
+    positive_pairs: bool,
+) -> StepLosses:
+    """Algorithm 2, target branch (lines 16-19): learn the target task; the mirror of the review.
+
+    line 16: z_T = E(s_T)
+    line 17: z_S = stopgrad(E(s_S))
+    line 18: a_T = G(z_T)
+    line 19: L = L_E(z_T, z_S) + L_GD(â_T, a_T)
+
+    Same departures as :func:`algorithm2_review_step` (noise-copy positives, BC).
+    """
+    return _algorithm2_step(nets, batch, ~is_source, noise_std, bc_weight, positive_pairs)

@@ -1,0 +1,321 @@
+"""RepAdaptPolicy: the LeRobot-facing wrapper around E, G, D and the paper's algorithms.
+
+The mathematics lives in :mod:`.networks` and :mod:`.algorithms`; this module turns LeRobot
+batches (padded ``observation.state``, ``action``, per-sample ``task`` strings) into the
+normalised, padded tensors they work on, picks Algorithm 1 or 2 per iteration, and implements
+the LeRobot contract (``forward``, ``select_action``, save/load).
+
+One network serves every task the policy knows: inputs and outputs are padded to the largest
+state and action dimensions over those tasks, and each task's action is cut back to its own
+size. The network never sees the task identity; the task string only selects the normalisation
+statistics (each task's own, from its ``TaskSpec`` in the config, so that training from a
+checkpoint on a new dataset cannot change how the known tasks are seen).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.policies.utils import log_model_loading_keys
+from lerobot.utils.constants import ACTION, OBS_STATE
+from lerobot.utils.device_utils import resolve_safetensors_device
+from safetensors.torch import load_file
+from torch import Tensor
+
+from .algorithms import (
+    StepBatch,
+    algorithm1_step,
+    algorithm2_branch,
+    algorithm2_review_step,
+    algorithm2_target_step,
+)
+from .configuration_repadapt import RepAdaptConfig
+from .networks import RepAdaptNetworks, pad_state_dict_to
+from .task_spec import TaskSpec, read_task_specs
+
+logger = logging.getLogger(__name__)
+
+MIN_STD = 1e-6  # a statistic below this is a constant feature: it is centred, not scaled
+
+
+def add_dataset_tasks(
+    config: RepAdaptConfig, specs: dict[str, TaskSpec], dataset_tasks: Sequence[str]
+) -> list[str]:
+    """Add the dataset's tasks that ``config`` does not know yet; return their names.
+
+    ``dataset_tasks`` are the per-frame task strings of the dataset (its ``meta/tasks``), each of
+    which must have a spec in ``meta/repadapt_tasks.json``. When the config already knew some
+    tasks, the new ones become ``config.target_tasks`` (replacing earlier targets, which are now
+    known and reviewed): this is how adaptation is detected. A dataset with no new task (e.g. on
+    ``--resume``) leaves ``target_tasks`` unchanged. Known tasks keep the config's spec, so the
+    source statistics survive adaptation.
+    """
+    missing = [t for t in dataset_tasks if t not in specs]
+    if missing:
+        raise ValueError(
+            f"dataset tasks {missing} have no entry in meta/repadapt_tasks.json (it lists {list(specs)})"
+        )
+    known = {t.name: t for t in config.tasks}
+    new: list[str] = []
+    for name in dataset_tasks:
+        spec = specs[name]
+        if name in known:
+            old = known[name]
+            if (old.state_dim, old.action_dim) != (spec.state_dim, spec.action_dim):
+                raise ValueError(
+                    f"task {name!r} has state/action dims ({spec.state_dim}, {spec.action_dim}) "
+                    f"in the dataset but ({old.state_dim}, {old.action_dim}) in the policy"
+                )
+        elif name not in new:
+            new.append(name)
+    if new:
+        had_tasks = bool(config.tasks)
+        config.tasks = [*config.tasks, *(specs[n] for n in new)]
+        if had_tasks:
+            config.target_tasks = list(new)
+            logger.info(f"repadapt: adapting to target tasks {new}; reviewing {config.source_tasks}")
+    return new
+
+
+def _as_2d(x: Tensor) -> Tensor:
+    """Features of shape (1,) arrive as (B,): make them (B, 1)."""
+    return x[:, None] if x.dim() == 1 else x
+
+
+def _fit_width(x: Tensor, width: int) -> Tensor:
+    """Zero pad or cut the last dimension of ``x`` to ``width``."""
+    if x.shape[-1] >= width:
+        return x[..., :width]
+    return torch.nn.functional.pad(x, (0, width - x.shape[-1]))
+
+
+class RepAdaptPolicy(PreTrainedPolicy):
+    """Repetition-based task adaptation agent (Sensors 2022, sections 4.1-4.2)."""
+
+    config_class = RepAdaptConfig
+    name = "repadapt"
+
+    def __init__(
+        self,
+        config: RepAdaptConfig,
+        dataset_stats: dict[str, dict[str, Tensor]] | None = None,
+        dataset_meta: Any | None = None,
+        **kwargs: Any,
+    ):
+        """Build the networks for every task in ``config.tasks`` plus the dataset's new ones.
+
+        Args:
+            config: The policy configuration.
+            dataset_stats: LeRobot's dataset statistics; unused (each task's own statistics come
+                from ``meta/repadapt_tasks.json``), accepted because ``make_policy`` passes them.
+            dataset_meta: The training dataset's metadata; its ``meta/repadapt_tasks.json`` adds
+                the tasks the config does not know yet (they become the adaptation targets when
+                the config knew some already).
+        """
+        super().__init__(config)
+        del dataset_stats
+        if dataset_meta is not None:
+            specs = read_task_specs(dataset_meta.root)
+            tasks = dataset_meta.tasks
+            names = list(tasks.index) if tasks is not None else list(specs)
+            add_dataset_tasks(config, specs, names)
+            if OBS_STATE in dataset_meta.features:
+                shape = tuple(dataset_meta.features[OBS_STATE]["shape"])
+                config.input_features = {
+                    **(config.input_features or {}),
+                    OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=shape),
+                }
+        config.validate_features()
+        self.config = config
+        self.model = RepAdaptNetworks(
+            state_dim=config.max_state_dim,
+            action_dim=config.max_action_dim,
+            embedding_dim=config.embedding_dim,
+            hidden_dim=config.hidden_dim,
+            num_hidden_layers=config.num_hidden_layers,
+            discriminator_uses_state=config.discriminator_input == "state_action",
+        )
+        self._register_task_tables()
+
+    # --- per-task tables ---------------------------------------------------------------------
+
+    def _register_task_tables(self) -> None:
+        """Per-task statistics and masks as non-persistent buffers (rebuilt from the config)."""
+        cfg = self.config
+        n_tasks, s_dim, a_dim = len(cfg.tasks), cfg.max_state_dim, cfg.max_action_dim
+        tables = {
+            "state_mean": torch.zeros(n_tasks, s_dim),
+            "state_std": torch.ones(n_tasks, s_dim),
+            "state_mask": torch.zeros(n_tasks, s_dim),
+            "action_mean": torch.zeros(n_tasks, a_dim),
+            "action_std": torch.ones(n_tasks, a_dim),
+            "action_mask": torch.zeros(n_tasks, a_dim),
+        }
+        for i, t in enumerate(cfg.tasks):
+            tables["state_mean"][i, : t.state_dim] = torch.tensor(t.state_mean)
+            tables["state_std"][i, : t.state_dim] = torch.tensor(t.state_std)
+            tables["state_mask"][i, : t.state_dim] = 1.0
+            tables["action_mean"][i, : t.action_dim] = torch.tensor(t.action_mean)
+            tables["action_std"][i, : t.action_dim] = torch.tensor(t.action_std)
+            tables["action_mask"][i, : t.action_dim] = 1.0
+        for key in ("state_std", "action_std"):
+            std = tables[key]
+            tables[key] = torch.where(std < MIN_STD, torch.ones_like(std), std)
+        tables["is_source"] = torch.tensor([t.name not in cfg.target_tasks for t in cfg.tasks])
+        tables["state_dims"] = torch.tensor([t.state_dim for t in cfg.tasks])
+        tables["action_dims"] = torch.tensor([t.action_dim for t in cfg.tasks])
+        for key, value in tables.items():
+            self.register_buffer(key, value, persistent=False)
+        self._task_index = {t.name: i for i, t in enumerate(cfg.tasks)}
+
+    def task_ids(self, tasks: str | Sequence[str] | None, batch_size: int, state_width: int) -> Tensor:
+        """Index of each sample's task in ``config.tasks``.
+
+        With no task strings: the only known task, or the only task whose state dimension equals
+        the batch's state width; otherwise an error.
+        """
+        if tasks is None:
+            if len(self.config.tasks) == 1:
+                index = 0
+            else:
+                matches = [i for i, t in enumerate(self.config.tasks) if t.state_dim == state_width]
+                if len(matches) != 1:
+                    raise ValueError(
+                        f"the batch has no `task` strings and its state width {state_width} "
+                        f"does not identify one of the policy's tasks {self.config.task_names} (state dims "
+                        f"{[t.state_dim for t in self.config.tasks]}): pass batch['task']"
+                    )
+                index = matches[0]
+            return torch.full((batch_size,), index, dtype=torch.long, device=self.state_mean.device)
+        if isinstance(tasks, str):
+            tasks = [tasks] * batch_size
+        if len(tasks) != batch_size:
+            raise ValueError(f"the batch has {len(tasks)} task strings for {batch_size} samples")
+        try:
+            ids = [self._task_index[t] for t in tasks]
+        except KeyError as err:
+            raise ValueError(
+                f"task {err.args[0]!r} in the batch is not one this policy knows: {self.config.task_names}"
+            ) from None
+        return torch.tensor(ids, dtype=torch.long, device=self.state_mean.device)
+
+    def normalize_state(self, state: Tensor, ids: Tensor) -> tuple[Tensor, Tensor]:
+        """Raw (B, >=S_task) states -> normalised states padded to the policy's width, and masks."""
+        state = _as_2d(state).float()
+        need = int(self.state_dims[ids].max())
+        if state.shape[-1] < need:
+            raise ValueError(f"the batch's states have {state.shape[-1]} dims, its tasks need {need}")
+        mask = self.state_mask[ids]
+        state = _fit_width(state, self.config.max_state_dim)
+        return (state - self.state_mean[ids]) / self.state_std[ids] * mask, mask
+
+    def normalize_action(self, action: Tensor, ids: Tensor) -> tuple[Tensor, Tensor]:
+        """Raw (B, >=A_task) expert actions -> normalised actions padded to the policy's width, and masks."""
+        action = _as_2d(action).float()
+        need = int(self.action_dims[ids].max())
+        if action.shape[-1] < need:
+            raise ValueError(f"the batch's actions have {action.shape[-1]} dims, its tasks need {need}")
+        mask = self.action_mask[ids]
+        action = _fit_width(action, self.config.max_action_dim)
+        return (action - self.action_mean[ids]) / self.action_std[ids] * mask, mask
+
+    def unnormalize_action(self, action: Tensor, ids: Tensor) -> Tensor:
+        """Normalised padded actions -> raw actions, cut to the largest own action dim in the batch.
+
+        A batch of one task gets (B, A_task); in a mixed batch a task with fewer action dims has
+        zeros beyond its own.
+        """
+        raw = (action * self.action_std[ids] + self.action_mean[ids]) * self.action_mask[ids]
+        return raw[:, : int(self.action_dims[ids].max())]
+
+    def _step_batch(self, batch: dict[str, Any]) -> StepBatch:
+        state = _as_2d(batch[OBS_STATE])
+        ids = self.task_ids(batch.get("task"), state.shape[0], state.shape[-1])
+        state, state_mask = self.normalize_state(state, ids)
+        action, action_mask = self.normalize_action(batch[ACTION], ids)
+        return StepBatch(state, action, state_mask, action_mask, ids)
+
+    # --- LeRobot contract ----------------------------------------------------------------------
+
+    def get_optim_params(self) -> dict:
+        return self.parameters()
+
+    def reset(self) -> None:
+        """Nothing to clear: the policy acts on the current state only."""
+
+    def forward(self, batch: dict[str, Any]) -> tuple[Tensor, dict[str, float]]:
+        """One training iteration: Algorithm 1 (no target tasks) or Algorithm 2 (adaptation).
+
+        In adaptation each call draws the branch (review with probability ``review_prob``) from
+        the global torch RNG. Logs loss_E, loss_G, loss_D, loss_bc, d_accuracy, and in
+        adaptation branch (1 review, 0 target).
+        """
+        cfg = self.config
+        step_batch = self._step_batch(batch)
+        logs: dict[str, float] = {}
+        if not cfg.target_tasks:
+            losses = algorithm1_step(self.model, step_batch, cfg.source_noise_std, cfg.bc_weight)
+        else:
+            review = algorithm2_branch(cfg.review_prob)
+            step = algorithm2_review_step if review else algorithm2_target_step
+            losses = step(
+                self.model,
+                step_batch,
+                self.is_source[step_batch.task_ids],
+                cfg.source_noise_std,
+                cfg.bc_weight,
+                cfg.adapt_positive_pairs,
+            )
+            logs["branch"] = float(review)
+        logs.update(
+            loss_E=losses.contrastive.item(),
+            loss_G=losses.generator.item(),
+            loss_D=losses.discriminator.item(),
+            loss_bc=losses.bc.item(),
+            d_accuracy=losses.d_accuracy.item(),
+        )
+        return losses.total, logs
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Any], **kwargs: Any) -> Tensor:
+        """(B, A_task) unnormalised actions a = G(E(s)) for the batch's task."""
+        state = _as_2d(batch[OBS_STATE])
+        ids = self.task_ids(batch.get("task"), state.shape[0], state.shape[-1])
+        norm_state, _ = self.normalize_state(state, ids)
+        return self.unnormalize_action(self.model.act(norm_state), ids)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Any], **kwargs: Any) -> Tensor:
+        """Like :meth:`select_action` with a chunk dimension of 1: (B, 1, A_task)."""
+        return self.select_action(batch)[:, None]
+
+    @torch.no_grad()
+    def embed(self, states: Tensor, tasks: str | Sequence[str] | None = None) -> Tensor:
+        """Task embeddings z = E(s) (B, embedding_dim) of raw states, normalised by their tasks."""
+        states = _as_2d(states).to(self.state_mean.device)
+        ids = self.task_ids(tasks, states.shape[0], states.shape[-1])
+        norm_state, _ = self.normalize_state(states, ids)
+        return self.model.encoder(norm_state)
+
+    # --- loading ---------------------------------------------------------------------------------
+
+    @classmethod
+    def _load_as_safetensor(
+        cls, model: RepAdaptPolicy, model_file: str, map_location: str, strict: bool
+    ) -> RepAdaptPolicy:
+        """Load weights, zero padding them into larger layers when the policy has grown.
+
+        A checkpoint that knew smaller tasks has narrower first layers of E and D and a narrower
+        last layer of G: new input columns and new output rows are zero, so the grown policy
+        returns exactly the checkpoint's actions on the checkpoint's tasks.
+        """
+        state = load_file(model_file, device=str(resolve_safetensors_device(map_location)))
+        state = pad_state_dict_to(model.state_dict(), state)
+        missing, unexpected = model.load_state_dict(state, strict=strict)
+        log_model_loading_keys(missing, unexpected)
+        return model
