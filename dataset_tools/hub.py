@@ -39,7 +39,9 @@ _REPO_ID_RE = re.compile(r"^[A-Za-z0-9][\w.\-]*/[A-Za-z0-9][\w.\-]*$")
 # ── validation ────────────────────────────────────────────────────────────────
 def _check_repo_id(repo_id: str) -> None:
     if not isinstance(repo_id, str) or not _REPO_ID_RE.match(repo_id) or ".." in repo_id:
-        raise ValueError(f"--repo_id must look like 'user/name' (letters, digits, '-', '_', '.'); got {repo_id!r}")
+        raise ValueError(
+            f"--repo_id must look like 'user/name' (letters, digits, '-', '_', '.'); got {repo_id!r}"
+        )
 
 
 def check_dataset_root(root: Path, flag: str = "--root") -> dict:
@@ -50,12 +52,16 @@ def check_dataset_root(root: Path, flag: str = "--root") -> dict:
     try:
         info = json.loads(info_path.read_text())
     except (OSError, json.JSONDecodeError) as err:
-        raise ValueError(f"{flag}={root} is not a LeRobot dataset: {info_path} is not valid JSON ({err})") from err
+        raise ValueError(
+            f"{flag}={root} is not a LeRobot dataset: {info_path} is not valid JSON ({err})"
+        ) from err
     if not isinstance(info, dict) or "codebase_version" not in info:
         raise ValueError(f"{flag}={root} is not a LeRobot dataset: {info_path} has no 'codebase_version'")
     for required in ("meta/tasks.parquet", "meta/episodes", "data"):
         if not (Path(root) / required).exists():
-            raise FileNotFoundError(f"{flag}={root} is not a complete LeRobot dataset: {Path(root) / required} not found")
+            raise FileNotFoundError(
+                f"{flag}={root} is not a complete LeRobot dataset: {Path(root) / required} not found"
+            )
     return info
 
 
@@ -115,7 +121,9 @@ def push_dataset(
     check_dataset_root(root)
     if remote is not None:
         if branch:
-            raise ValueError("--revision/--branch apply only to the Hub; a --remote holds one copy per repo_id")
+            raise ValueError(
+                "--revision/--branch apply only to the Hub; a --remote holds one copy per repo_id"
+            )
         if private:
             raise ValueError("--private applies only to the Hub, not to --remote")
         return _push_to_remote(repo_id, root, remote)
@@ -241,7 +249,9 @@ def _download_from_hub(repo_id: str, dest: Path, revision: str | None) -> None:
             "(check --repo_id, your token, or pass --remote=URL for a directory remote)"
         ) from err
     except RevisionNotFoundError as err:
-        raise ValueError(f"--revision={revision} not found in dataset repo {repo_id!r} at {api.endpoint}") from err
+        raise ValueError(
+            f"--revision={revision} not found in dataset repo {repo_id!r} at {api.endpoint}"
+        ) from err
     # Resolves the codebase-version tag (or takes `revision`) and fetches meta/, as LeRobot does.
     meta = LeRobotDatasetMetadata(repo_id, root=dest, revision=revision)
     snapshot_download(repo_id, repo_type="dataset", revision=meta.revision, local_dir=dest)
@@ -251,7 +261,8 @@ def _download_from_remote(repo_id: str, remote: str, dest: Path) -> None:
     fs, src = _remote_location(remote, repo_id)
     if not fs.isfile(f"{src}/{INFO_PATH}"):
         raise FileNotFoundError(
-            f"dataset {repo_id!r} not found on --remote={remote}: {_display(fs, src)}/{INFO_PATH} does not exist"
+            f"dataset {repo_id!r} not found on --remote={remote}: "
+            f"{_display(fs, src)}/{INFO_PATH} does not exist"
         )
     src_norm = PurePosixPath(fs._strip_protocol(src))
     for remote_path in sorted(fs.find(src)):
