@@ -222,10 +222,15 @@ def pull_dataset(
             _download_from_remote(repo_id, remote, staging)
         shutil.rmtree(staging / ".cache", ignore_errors=True)  # huggingface_hub's local_dir bookkeeping
         check_dataset_root(staging, flag=f"the download of {repo_id}")
-        if root.exists() or root.is_symlink():
+        if root.exists() or root.is_symlink():  # overwrite: swap, then drop the old copy
             old = Path(tempfile.mkdtemp(prefix=f".{root.name}.old-", dir=root.parent))
             os.replace(root, old / root.name)
-            os.replace(staging, root)
+            try:
+                os.replace(staging, root)
+            except BaseException:
+                os.replace(old / root.name, root)  # put the old copy back
+                old.rmdir()
+                raise
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(staging, root)

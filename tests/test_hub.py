@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import fsspec
 import numpy as np
 import pytest
 import torch
@@ -52,7 +53,7 @@ def dataset_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture
-def fake_hub(monkeypatch: pytest.MonkeyPatch):
+def fake_hub(monkeypatch: pytest.MonkeyPatch, tmp_path_factory: pytest.TempPathFactory):
     """Point the real huggingface_hub client at a loopback fake Hub, with xet off."""
     server = FakeHub().start()
     try:
@@ -67,6 +68,9 @@ def fake_hub(monkeypatch: pytest.MonkeyPatch):
         monkeypatch.setattr(constants, "HF_HUB_DISABLE_XET", True)
         monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
         monkeypatch.setattr(hf_api.api, "endpoint", url)  # module-level HfApi used by RepoCard.push_to_hub
+        # the client fetches {ENDPOINT}/api/agent-harnesses and caches it under HF_HOME: keep it in tmp
+        harnesses = tmp_path_factory.mktemp("hf_home") / ".agent_harnesses.json"
+        monkeypatch.setattr(constants, "AGENT_HARNESSES_PATH", str(harnesses), raising=False)
         yield server
     finally:
         server.stop()
@@ -102,6 +106,11 @@ def test_hub_round_trip(dataset_root: Path, fake_hub: FakeHub, tmp_path: Path) -
     assert any(p.startswith("data/") and p.endswith(".parquet") for p in stored)
     assert json.loads(stored["meta/repadapt_tasks.json"]) == REPADAPT_TASKS
 
+    # pushing again updates main and moves the version tag to the new commit
+    hub.push_dataset(REPO_ID, dataset_root)
+    assert repo.tags[CODEBASE_VERSION] == repo.branches["main"]
+    assert len(repo.commits) == 5  # create, folder + card, folder + card
+
     dest = tmp_path / "pulled"
     assert hub.pull_dataset(REPO_ID, dest) == dest
     assert not (dest / ".cache").exists()
@@ -121,6 +130,11 @@ def test_hub_branch_and_revision(dataset_root: Path, fake_hub: FakeHub, tmp_path
     with pytest.raises(ValueError, match="--revision=nope not found"):
         hub.pull_dataset(REPO_ID, tmp_path / "nope", revision="nope")
     assert not (tmp_path / "nope").exists()
+
+
+def test_hub_private_push(dataset_root: Path, fake_hub: FakeHub) -> None:
+    hub.push_dataset("tester/secret", dataset_root, private=True)
+    assert fake_hub.repos[("dataset", "tester/secret")].private
 
 
 def test_hub_pull_missing_repo(fake_hub: FakeHub, tmp_path: Path) -> None:
@@ -155,6 +169,8 @@ def test_remote_round_trip(dataset_root: Path, tmp_path: Path, scheme: str) -> N
     hub.push_dataset(REPO_ID, dataset_root, remote=remote)
     dest = hub.pull_dataset(REPO_ID, tmp_path / "pulled", remote=remote)
     assert_same_dataset(dataset_root, dest)
+    if scheme == "memory":
+        fsspec.filesystem("memory").rm(remote.removeprefix("memory://"), recursive=True)
 
 
 def test_pull_into_existing_root_refused(dataset_root: Path, tmp_path: Path) -> None:
@@ -209,6 +225,15 @@ def test_interrupted_remote_pull_leaves_nothing(
         hub.pull_dataset(REPO_ID, tmp_path / "pulled", remote=remote)
     assert len(calls) == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["shared"]
+
+    # with --overwrite, a failed pull keeps the existing root as it was
+    (tmp_path / "pulled").mkdir()
+    (tmp_path / "pulled" / "keep.txt").write_text("mine")
+    calls.clear()
+    with pytest.raises(OSError, match="connection lost"):
+        hub.pull_dataset(REPO_ID, tmp_path / "pulled", remote=remote, overwrite=True)
+    assert [p.name for p in (tmp_path / "pulled").iterdir()] == ["keep.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pulled", "shared"]
 
 
 def test_interrupted_remote_push_keeps_old_copy(
