@@ -39,11 +39,24 @@ def cartpole_episode(episode: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
     return states.astype(np.float32), actions.astype(np.float32)
 
 
-EPISODE_FUNCTIONS = {"pendulum": pendulum_episode, "cartpole": cartpole_episode}
+def reacher_episode(episode: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """A third task with larger dims: 5 states [q1, q2, q1_dot, q2_dot, goal] and 2 actions."""
+    t = np.arange(steps, dtype=np.float64)
+    q1, q2 = np.sin(0.1 * t + episode), np.cos(0.15 * t - episode)
+    q1_dot, q2_dot = 0.1 * np.cos(0.1 * t + episode), -0.15 * np.sin(0.15 * t - episode)
+    goal = np.full_like(t, 0.3 * episode)
+    states = np.stack([q1, q2, q1_dot, q2_dot, goal], axis=1)
+    actions = np.stack([goal - q1, -0.5 * q2 - q2_dot], axis=1)
+    return states.astype(np.float32), actions.astype(np.float32)
+
+
+EPISODE_FUNCTIONS = {"pendulum": pendulum_episode, "cartpole": cartpole_episode, "reacher": reacher_episode}
 STATE_NAMES = {
     "pendulum": ["cos_theta", "sin_theta", "theta_dot"],
     "cartpole": ["x", "x_dot", "theta", "theta_dot"],
+    "reacher": ["q1", "q2", "q1_dot", "q2_dot", "goal"],
 }
+ACTION_NAMES = {"pendulum": ["torque"], "cartpole": ["force"], "reacher": ["tau1", "tau2"]}
 
 
 def episodes_of(task: str, n_episodes: int, steps: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -58,13 +71,13 @@ def spec_from_episodes(task: str, episodes: list[tuple[np.ndarray, np.ndarray]])
         state_dim=states.shape[1],
         action_dim=actions.shape[1],
         state_names=STATE_NAMES[task],
-        action_names=["torque" if task == "pendulum" else "force"],
+        action_names=ACTION_NAMES[task],
         state_mean=states.mean(0).tolist(),
         state_std=states.std(0).tolist(),
         action_mean=actions.mean(0).tolist(),
         action_std=actions.std(0).tolist(),
-        action_low=[-2.0],
-        action_high=[2.0],
+        action_low=[-2.0] * actions.shape[1],
+        action_high=[2.0] * actions.shape[1],
         seeds=list(range(len(episodes))),
     )
 
@@ -129,3 +142,8 @@ def make_merged_dataset(
 ) -> tuple[Path, dict[str, TaskSpec]]:
     """A 2-task dataset: pendulum (padded to 4 dims) and a 4-dim "cartpole"."""
     return make_dataset(root, "local/merged", {"pendulum": n_pendulum, "cartpole": n_cartpole}, steps)
+
+
+def make_three_task_dataset(root: Path, steps: int = 40) -> tuple[Path, dict[str, TaskSpec]]:
+    """pendulum, cartpole and a 5-state, 2-action "reacher": a third adaptation stage."""
+    return make_dataset(root, "local/three", {"pendulum": 3, "cartpole": 2, "reacher": 2}, steps)

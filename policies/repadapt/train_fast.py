@@ -1,0 +1,267 @@
+"""repadapt-train: lerobot-train's configuration and checkpoints, with the dataset held in memory.
+
+``lerobot-train`` spends most of a small policy's step loading single frames through a
+DataLoader. This trainer parses the same ``TrainPipelineConfig`` (the same flags:
+``--policy.type=repadapt`` or ``--policy.path=...``, ``--dataset.repo_id``, ``--dataset.root``,
+``--steps``, ``--batch_size``, ``--seed``, ``--output_dir``, ``--save_freq``, ``--log_freq``,
+``--resume``, ``--policy.review_prob`` ...), builds the policy, processors and optimizer with
+LeRobot's own factories, and writes checkpoints with LeRobot's own utilities
+(``checkpoints/NNNNNN/pretrained_model`` + ``training_state`` + ``last``), but it reads the
+dataset's parquet columns once into tensors and samples batches itself.
+
+Sampling matches lerobot-train's in kind: every epoch is a fresh random permutation of the
+frames, cut into batches of ``batch_size`` (the last one may be smaller). It is seeded by
+``--seed``: the same seed gives the same weights. Batches hold exactly what LeRobot's
+preprocessor would give this policy (its normalisation is IDENTITY), so the preprocessor is
+built and saved with the checkpoint but not run per step.
+
+Not supported (rejected with an error): environment evaluation during training
+(``--env_eval_freq`` > 0 with an env), held-out eval (``--eval_steps``), PEFT, reward models,
+streaming datasets, delta timestamps. Weights & Biases logging is ignored with a warning.
+"""
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from lerobot.common.train_utils import (
+    get_step_checkpoint_dir,
+    load_training_state,
+    save_checkpoint,
+    should_save_checkpoint,
+    update_last_checkpoint,
+)
+from lerobot.configs import parser
+from lerobot.configs.train import TrainPipelineConfig
+from lerobot.datasets import LeRobotDataset
+from lerobot.optim.factory import make_optimizer_and_scheduler
+from lerobot.policies import make_policy, make_pre_post_processors
+from lerobot.utils.constants import ACTION, OBS_STATE
+from lerobot.utils.import_utils import register_third_party_plugins
+from lerobot.utils.random_utils import set_seed
+from lerobot.utils.utils import init_logging
+
+from .configuration_repadapt import RepAdaptConfig
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class InMemoryDataset:
+    """A dataset's training columns as tensors on the training device."""
+
+    state: torch.Tensor  # (N, S)
+    action: torch.Tensor  # (N, A)
+    task_index: torch.Tensor  # (N,) the dataset's task index of each frame
+    task_names: list[str]  # the dataset's task string of each task index
+
+    def __len__(self) -> int:
+        return self.state.shape[0]
+
+    def batch(self, indices: torch.Tensor) -> dict:
+        """The batch lerobot-train would hand this policy for these frame rows."""
+        task_idx = self.task_index[indices].tolist()
+        return {
+            OBS_STATE: self.state[indices],
+            ACTION: self.action[indices],
+            "task": [self.task_names[i] for i in task_idx],
+        }
+
+
+def _column(table, name: str) -> np.ndarray:
+    """A (N, D) float32 array from a parquet column of lists (or scalars)."""
+    column = table.column(name).combine_chunks()
+    values = column.flatten() if hasattr(column, "flatten") else column
+    return np.array(values.to_numpy(zero_copy_only=False), dtype=np.float32).reshape(len(column), -1)
+
+
+def load_in_memory(dataset: LeRobotDataset, device: torch.device) -> InMemoryDataset:
+    """Read ``observation.state``, ``action`` and ``task_index`` of every selected frame once."""
+    table = dataset.hf_dataset.data
+    state = torch.from_numpy(_column(table, OBS_STATE))
+    action = torch.from_numpy(_column(table, ACTION))
+    task_index = torch.from_numpy(table.column("task_index").to_numpy().astype(np.int64))
+    tasks = dataset.meta.tasks
+    names = [""] * (int(tasks["task_index"].max()) + 1)
+    for name, row in tasks.iterrows():
+        names[int(row["task_index"])] = str(name)
+    return InMemoryDataset(state.to(device), action.to(device), task_index.to(device), names)
+
+
+class EpochSampler:
+    """Row indices, a fresh seeded permutation per epoch, in batches (the last may be smaller).
+
+    Deterministic in (seed, step), so a resumed run continues the same order.
+    """
+
+    def __init__(self, num_frames: int, batch_size: int, seed: int, start_step: int = 0):
+        self.num_frames, self.batch_size, self.seed = num_frames, batch_size, seed
+        self.batches_per_epoch = math.ceil(num_frames / batch_size)
+        self.epoch, self.offset = divmod(start_step, self.batches_per_epoch)
+        self._perm = self._permutation(self.epoch)
+
+    def _permutation(self, epoch: int) -> torch.Tensor:
+        gen = torch.Generator().manual_seed(self.seed * 100_003 + epoch)
+        return torch.randperm(self.num_frames, generator=gen)
+
+    def next(self) -> torch.Tensor:
+        if self.offset == self.batches_per_epoch:
+            self.epoch, self.offset = self.epoch + 1, 0
+            self._perm = self._permutation(self.epoch)
+        start = self.offset * self.batch_size
+        self.offset += 1
+        return self._perm[start : start + self.batch_size]
+
+
+def _check_supported(cfg: TrainPipelineConfig) -> None:
+    if not isinstance(cfg.policy, RepAdaptConfig):
+        raise ValueError(f"repadapt-train trains repadapt policies only, got --policy.type={cfg.policy.type}")
+    if cfg.env is not None and cfg.env_eval_freq > 0:
+        raise ValueError(
+            "repadapt-train does not evaluate in an env: pass --env_eval_freq=0 or use lerobot-train"
+        )
+    if cfg.eval_steps > 0:
+        raise ValueError("repadapt-train has no held-out eval: pass --eval_steps=0 or use lerobot-train")
+    if cfg.peft is not None or cfg.reward_model is not None:
+        raise ValueError("repadapt-train supports neither --peft nor --reward_model")
+    if cfg.dataset.streaming:
+        raise ValueError(
+            "repadapt-train reads the whole dataset into memory: --dataset.streaming is unsupported"
+        )
+    if cfg.wandb.enable:
+        logger.warning("repadapt-train does not log to Weights & Biases; --wandb.enable is ignored")
+
+
+def _make_processors(cfg: TrainPipelineConfig, policy, dataset: LeRobotDataset):
+    """The processors lerobot-train would build (and save with each checkpoint)."""
+    kwargs: dict = {}
+    pretrained = cfg.policy.pretrained_path
+    if not pretrained or not cfg.resume:
+        kwargs["dataset_stats"] = dataset.meta.stats
+    if pretrained is not None:
+        features = {**policy.config.input_features, **policy.config.output_features}
+        pre = {
+            "device_processor": {"device": torch.device(cfg.policy.device).type},
+            "normalizer_processor": {"features": features, "norm_map": policy.config.normalization_mapping},
+            "rename_observations_processor": {"rename_map": cfg.rename_map},
+        }
+        post = {
+            "unnormalizer_processor": {
+                "features": policy.config.output_features,
+                "norm_map": policy.config.normalization_mapping,
+            }
+        }
+        if not cfg.resume:
+            pre["normalizer_processor"]["stats"] = dataset.meta.stats
+            post["unnormalizer_processor"]["stats"] = dataset.meta.stats
+        kwargs["preprocessor_overrides"] = pre
+        kwargs["postprocessor_overrides"] = post
+    return make_pre_post_processors(
+        policy_cfg=cfg.policy,
+        pretrained_path=pretrained,
+        pretrained_revision=cfg.policy.pretrained_revision,
+        **kwargs,
+    )
+
+
+def train(cfg: TrainPipelineConfig) -> Path:
+    """Train a repadapt policy as configured; return the last checkpoint's pretrained_model dir."""
+    cfg.validate()
+    _check_supported(cfg)
+    if cfg.seed is not None:
+        set_seed(cfg.seed)
+    device = torch.device(cfg.policy.device)
+
+    dataset = LeRobotDataset(
+        cfg.dataset.repo_id,
+        root=cfg.dataset.root,
+        episodes=cfg.dataset.episodes,
+        revision=cfg.dataset.revision,
+    )
+    data = load_in_memory(dataset, device)
+    policy = make_policy(cfg=cfg.policy, ds_meta=dataset.meta, rename_map=cfg.rename_map)
+    preprocessor, postprocessor = _make_processors(cfg, policy, dataset)
+    optimizer, scheduler = make_optimizer_and_scheduler(cfg, policy)
+    grad_clip = cfg.optimizer.grad_clip_norm
+
+    step = 0
+    if cfg.resume:
+        step, optimizer, scheduler = load_training_state(cfg.checkpoint_path, optimizer, scheduler)
+    sampler = EpochSampler(len(data), cfg.batch_size, cfg.seed or 0, start_step=step)
+    logger.info(
+        f"repadapt-train: {len(data)} frames of tasks {data.task_names}, policy tasks "
+        f"{policy.config.task_names} (targets {policy.config.target_tasks}), {cfg.steps} steps, "
+        f"batch {cfg.batch_size}, output {cfg.output_dir}"
+    )
+
+    policy.train()
+    sums: dict[str, float] = {}
+    window_start, window_steps = time.perf_counter(), 0
+    last_dir: Path | None = None
+    while step < cfg.steps:
+        batch = data.batch(sampler.next())
+        loss, logs = policy.forward(batch)
+        loss.backward()
+        if grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip)
+        optimizer.step()
+        optimizer.zero_grad(set_to_none=True)
+        if scheduler is not None:
+            scheduler.step()
+        step += 1
+
+        if cfg.log_freq > 0:
+            for key, value in {"loss": loss.item(), **logs}.items():
+                sums[key] = sums.get(key, 0.0) + value
+            window_steps += 1
+            if step % cfg.log_freq == 0:
+                rate = window_steps / (time.perf_counter() - window_start)
+                means = " ".join(f"{k}:{v / window_steps:.4f}" for k, v in sums.items())
+                logger.info(f"step:{step} {means} steps/s:{rate:.1f}")
+                sums, window_start, window_steps = {}, time.perf_counter(), 0
+
+        if cfg.save_checkpoint and should_save_checkpoint(step, cfg.save_freq, cfg.steps):
+            checkpoint_dir = get_step_checkpoint_dir(cfg.output_dir, cfg.steps, step)
+            logger.info(f"Checkpoint policy after step {step}")
+            save_checkpoint(
+                checkpoint_dir=checkpoint_dir,
+                step=step,
+                cfg=cfg,
+                policy=policy,
+                optimizer=optimizer,
+                scheduler=scheduler,
+                preprocessor=preprocessor,
+                postprocessor=postprocessor,
+                num_processes=1,
+                batch_size=cfg.batch_size,
+            )
+            update_last_checkpoint(checkpoint_dir)
+            last_dir = checkpoint_dir
+
+    if cfg.policy.push_to_hub:
+        policy.push_model_to_hub(cfg, dataset_meta=dataset.meta)
+        preprocessor.push_to_hub(cfg.policy.repo_id)
+        postprocessor.push_to_hub(cfg.policy.repo_id)
+    if last_dir is None:
+        last_dir = Path(cfg.output_dir) / "checkpoints" / "last"
+    return last_dir / "pretrained_model"
+
+
+@parser.wrap()
+def _train_cli(cfg: TrainPipelineConfig) -> Path:
+    return train(cfg)
+
+
+def main() -> None:
+    """Console entry point ``repadapt-train`` (same flags as ``lerobot-train``)."""
+    init_logging()
+    register_third_party_plugins()
+    _train_cli()
+
+
+if __name__ == "__main__":
+    main()
