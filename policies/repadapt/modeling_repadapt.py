@@ -87,6 +87,15 @@ def _as_2d(x: Tensor) -> Tensor:
     return x[:, None] if x.dim() == 1 else x
 
 
+def _action_2d(action: Tensor, batch_size: int) -> Tensor:
+    """(B, A) actions from what LeRobot hands over.
+
+    A (1,)-shaped action comes out of the DataLoader as (B,), and LeRobot's batch-dim processor
+    step then makes it (1, B); both are (B, 1) here.
+    """
+    return action.reshape(batch_size, -1)
+
+
 def _fit_width(x: Tensor, width: int) -> Tensor:
     """Zero pad or cut the last dimension of ``x`` to ``width``."""
     if x.shape[-1] >= width:
@@ -237,7 +246,7 @@ class RepAdaptPolicy(PreTrainedPolicy):
         state = _as_2d(batch[OBS_STATE])
         ids = self.task_ids(batch.get("task"), state.shape[0], state.shape[-1])
         state, state_mask = self.normalize_state(state, ids)
-        action, action_mask = self.normalize_action(batch[ACTION], ids)
+        action, action_mask = self.normalize_action(_action_2d(batch[ACTION], state.shape[0]), ids)
         return StepBatch(state, action, state_mask, action_mask, ids)
 
     # --- LeRobot contract ----------------------------------------------------------------------
