@@ -32,8 +32,27 @@ def check_output_root(root: Path, overwrite: bool, flag: str = "--root") -> None
         raise FileExistsError(f"{flag}={root} already exists; pass --overwrite=true to replace it")
 
 
+class Staging:
+    """The partial directory being written, and what must be closed before it is thrown away."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._closers: list = []
+
+    def close_on_abort(self, closer) -> None:
+        """Register e.g. a LeRobot dataset's ``finalize``: its writer flushes files when collected,
+        which would otherwise re-create the partial directory after it was removed."""
+        self._closers.append(closer)
+
+    def abort(self) -> None:
+        for closer in self._closers:
+            with contextlib.suppress(Exception):
+                closer()
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
 @contextlib.contextmanager
-def atomic_directory(final: str | os.PathLike, overwrite: bool = False, flag: str = "--root") -> Iterator[Path]:
+def atomic_directory(final: str | os.PathLike, overwrite: bool = False, flag: str = "--root") -> Iterator[Staging]:
     """Yield a fresh partial directory beside ``final``; on success it replaces ``final``.
 
     On any exception (Ctrl-C included) the partial directory is removed and ``final`` is left as it
@@ -45,10 +64,11 @@ def atomic_directory(final: str | os.PathLike, overwrite: bool = False, flag: st
     remove_stale_partials(final)
     partial = final.parent / f".{final.name}.partial-{os.getpid()}"
     shutil.rmtree(partial, ignore_errors=True)
+    staging = Staging(partial)
     try:
-        yield partial
+        yield staging
     except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
+        staging.abort()
         raise
     if final.exists():
         old = final.parent / f".{final.name}.old-{os.getpid()}"

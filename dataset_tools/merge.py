@@ -68,11 +68,12 @@ def merge_datasets(
     if len(fps) > 1:
         # Each task keeps its own timing in the registry; the merged dataset's fps is nominal.
         fps = {max(fps)}
-    with atomic_directory(Path(root), overwrite) as partial:
+    with atomic_directory(Path(root), overwrite) as staging:
         out = LeRobotDataset.create(
-            repo_id, fps=fps.pop(), features=merged_features(state_dim, action_dim), root=partial,
+            repo_id, fps=fps.pop(), features=merged_features(state_dim, action_dim), root=staging.path,
             robot_type="repadapt-merged", use_videos=False,
         )
+        staging.close_on_abort(out.finalize)
         total = sum(f.num_episodes for f in inputs)
         bar = tqdm(total=total, desc="merge", unit="ep", disable=not progress)
         for frames in inputs:
@@ -90,7 +91,7 @@ def merge_datasets(
                 bar.update(1)
         bar.close()
         out.finalize()
-        write_task_specs(partial, specs)
+        write_task_specs(staging.path, specs)
     return Path(root)
 
 

@@ -112,7 +112,7 @@ def record_dataset(
     renderer = Renderer(task, env) if render else None
     max_attempts = max_attempts or 3 * num_episodes + 10
     root = Path(root)
-    with atomic_directory(root, overwrite) as partial:
+    with atomic_directory(root, overwrite) as staging:
         dataset = None
         kept_seeds: list[int] = []
         states, actions = [], []
@@ -138,9 +138,10 @@ def record_dataset(
             if dataset is None:
                 shape = images[0].shape if images else None
                 dataset = LeRobotDataset.create(
-                    repo_id, fps=task.fps, features=dataset_features(task, shape), root=partial,
+                    repo_id, fps=task.fps, features=dataset_features(task, shape), root=staging.path,
                     robot_type=task.family, use_videos=True,
                 )
+                staging.close_on_abort(dataset.finalize)
             for i, row in enumerate(rows):
                 frame = {
                     STATE: np.asarray(row["obs"], dtype=np.float32),
@@ -169,5 +170,5 @@ def record_dataset(
             )
         dataset.finalize()
         spec = task_spec(task, np.stack(states), np.stack(actions), kept_seeds, env)
-        write_task_specs(partial, {task.name: spec})
+        write_task_specs(staging.path, {task.name: spec})
     return RecordSummary(root, len(kept_seeds), frames, attempted, successes, kept_seeds)

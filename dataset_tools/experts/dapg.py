@@ -145,8 +145,8 @@ def load_dapg_weights(path: str | os.PathLike) -> DapgWeights:
             with np.load(path) as data:
                 return DapgWeights(**{k: data[k].astype(np.float64) for k in DapgWeights.__dataclass_fields__})
         return _weights_from_pickle(path)
-    except pickle.UnpicklingError:
-        raise
+    except pickle.UnpicklingError as err:
+        raise pickle.UnpicklingError(f"cannot read expert file {path}: {err}") from err
     except (OSError, EOFError, pickle.PickleError, KeyError, TypeError, ValueError) as err:
         raise ValueError(f"cannot read expert file {path}: {err}") from err
 
