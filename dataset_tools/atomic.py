@@ -52,7 +52,9 @@ class Staging:
 
 
 @contextlib.contextmanager
-def atomic_directory(final: str | os.PathLike, overwrite: bool = False, flag: str = "--root") -> Iterator[Staging]:
+def atomic_directory(
+    final: str | os.PathLike, overwrite: bool = False, flag: str = "--root"
+) -> Iterator[Staging]:
     """Yield a fresh partial directory beside ``final``; on success it replaces ``final``.
 
     On any exception (Ctrl-C included) the partial directory is removed and ``final`` is left as it

@@ -94,8 +94,15 @@ def run_record(cfg: RecordConfig) -> None:
     from dataset_tools.record import record_dataset
 
     s = record_dataset(
-        cfg.task, cfg.num_episodes, cfg.repo_id, cfg.root, seed=cfg.seed, expert_path=cfg.expert_path,
-        expert_noise=cfg.expert_noise, keep_failures=cfg.keep_failures, render=cfg.render,
+        cfg.task,
+        cfg.num_episodes,
+        cfg.repo_id,
+        cfg.root,
+        seed=cfg.seed,
+        expert_path=cfg.expert_path,
+        expert_noise=cfg.expert_noise,
+        keep_failures=cfg.keep_failures,
+        render=cfg.render,
         overwrite=cfg.overwrite,
     )
     print(
@@ -122,7 +129,9 @@ def run_push(cfg: PushConfig) -> None:
 
     _require(cfg.repo_id, "--repo_id")
     _require(cfg.root, "--root")
-    print(f"pushed {cfg.root} to {push_dataset(cfg.repo_id, cfg.root, remote=cfg.remote, private=cfg.private)}")
+    print(
+        f"pushed {cfg.root} to {push_dataset(cfg.repo_id, cfg.root, remote=cfg.remote, private=cfg.private)}"
+    )
 
 
 def run_pull(cfg: PullConfig) -> None:
@@ -130,7 +139,9 @@ def run_pull(cfg: PullConfig) -> None:
 
     _require(cfg.repo_id, "--repo_id")
     _require(cfg.root, "--root")
-    root = pull_dataset(cfg.repo_id, cfg.root, remote=cfg.remote, revision=cfg.revision, overwrite=cfg.overwrite)
+    root = pull_dataset(
+        cfg.repo_id, cfg.root, remote=cfg.remote, revision=cfg.revision, overwrite=cfg.overwrite
+    )
     print(f"pulled {cfg.repo_id} into {root}")
 
 
@@ -146,8 +157,15 @@ COMMANDS = {
     "push": (PushConfig, run_push),
     "pull": (PullConfig, run_pull),
 }
-USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, RuntimeError,
-               pickle.UnpicklingError, PermissionError)
+USER_ERRORS = (
+    ValueError,
+    FileNotFoundError,
+    FileExistsError,
+    NotADirectoryError,
+    RuntimeError,
+    pickle.UnpicklingError,
+    PermissionError,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -155,7 +173,10 @@ def main(argv: list[str] | None = None) -> int:
     prog = "repadapt-data"
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
         if argv and argv[0] not in ("-h", "--help"):
-            print(f"{prog}: error: unknown command {argv[0]!r}; choose from {', '.join(COMMANDS)}", file=sys.stderr)
+            print(
+                f"{prog}: error: unknown command {argv[0]!r}; choose from {', '.join(COMMANDS)}",
+                file=sys.stderr,
+            )
             return 2
         print(f"usage: {prog} {{{','.join(COMMANDS)}}} [--flag=value ...]\n" + (__doc__ or ""))
         return 0

@@ -22,8 +22,16 @@ from policies.repadapt.task_spec import TaskSpec, read_task_specs, write_task_sp
 
 def merged_features(state_dim: int, action_dim: int) -> dict:
     return {
-        STATE: {"dtype": "float32", "shape": (state_dim,), "names": [f"state_{i:02d}" for i in range(state_dim)]},
-        ACTION: {"dtype": "float32", "shape": (action_dim,), "names": [f"action_{i:02d}" for i in range(action_dim)]},
+        STATE: {
+            "dtype": "float32",
+            "shape": (state_dim,),
+            "names": [f"state_{i:02d}" for i in range(state_dim)],
+        },
+        ACTION: {
+            "dtype": "float32",
+            "shape": (action_dim,),
+            "names": [f"action_{i:02d}" for i in range(action_dim)],
+        },
         "next.reward": {"dtype": "float32", "shape": (1,), "names": None},
         "next.success": {"dtype": "bool", "shape": (1,), "names": None},
         "next.done": {"dtype": "bool", "shape": (1,), "names": None},
@@ -34,7 +42,10 @@ def _union_specs(sources: list[tuple[str, dict[str, TaskSpec]]]) -> dict[str, Ta
     specs: dict[str, TaskSpec] = {}
     for root, task_specs in sources:
         for name, spec in task_specs.items():
-            if name in specs and (specs[name].state_dim, specs[name].action_dim) != (spec.state_dim, spec.action_dim):
+            if name in specs and (specs[name].state_dim, specs[name].action_dim) != (
+                spec.state_dim,
+                spec.action_dim,
+            ):
                 raise ValueError(
                     f"task {name!r} has state/action sizes {spec.state_dim}/{spec.action_dim} in {root} "
                     f"but {specs[name].state_dim}/{specs[name].action_dim} in an earlier dataset"
@@ -70,8 +81,12 @@ def merge_datasets(
         fps = {max(fps)}
     with atomic_directory(Path(root), overwrite) as staging:
         out = LeRobotDataset.create(
-            repo_id, fps=fps.pop(), features=merged_features(state_dim, action_dim), root=staging.path,
-            robot_type="repadapt-merged", use_videos=False,
+            repo_id,
+            fps=fps.pop(),
+            features=merged_features(state_dim, action_dim),
+            root=staging.path,
+            robot_type="repadapt-merged",
+            use_videos=False,
         )
         staging.close_on_abort(out.finalize)
         total = sum(f.num_episodes for f in inputs)
@@ -79,14 +94,16 @@ def merge_datasets(
         for frames in inputs:
             for episode in frames.episodes():
                 for i in range(len(episode["state"])):
-                    out.add_frame({
-                        STATE: _pad(episode["state"][i], state_dim),
-                        ACTION: _pad(episode["action"][i], action_dim),
-                        "next.reward": np.array([episode["reward"][i]], dtype=np.float32),
-                        "next.success": np.array([episode["success"][i]], dtype=bool),
-                        "next.done": np.array([episode["done"][i]], dtype=bool),
-                        "task": episode["task"][i],
-                    })
+                    out.add_frame(
+                        {
+                            STATE: _pad(episode["state"][i], state_dim),
+                            ACTION: _pad(episode["action"][i], action_dim),
+                            "next.reward": np.array([episode["reward"][i]], dtype=np.float32),
+                            "next.success": np.array([episode["success"][i]], dtype=bool),
+                            "next.done": np.array([episode["done"][i]], dtype=bool),
+                            "task": episode["task"][i],
+                        }
+                    )
                 out.save_episode()
                 bar.update(1)
         bar.close()

@@ -138,8 +138,12 @@ def record_dataset(
             if dataset is None:
                 shape = images[0].shape if images else None
                 dataset = LeRobotDataset.create(
-                    repo_id, fps=task.fps, features=dataset_features(task, shape), root=staging.path,
-                    robot_type=task.family, use_videos=True,
+                    repo_id,
+                    fps=task.fps,
+                    features=dataset_features(task, shape),
+                    root=staging.path,
+                    robot_type=task.family,
+                    use_videos=True,
                 )
                 staging.close_on_abort(dataset.finalize)
             for i, row in enumerate(rows):

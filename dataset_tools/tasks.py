@@ -127,7 +127,9 @@ class Task:
             return MetaWorldExpert(self.env_id_name, low, high, noise_std, seed)
         from dataset_tools.experts.dapg import DapgExpert, load_dapg_weights
 
-        return DapgExpert(load_dapg_weights(self.resolve_expert_path(expert_path)), low, high, noise_std, seed)
+        return DapgExpert(
+            load_dapg_weights(self.resolve_expert_path(expert_path)), low, high, noise_std, seed
+        )
 
     @property
     def env_id_name(self) -> str:
@@ -142,7 +144,9 @@ class Task:
         if expert_path is None:
             directory = os.environ.get(EXPERT_DIR_ENV)
             if not directory:
-                raise FileNotFoundError(f"task {self.name!r} needs the expert file {self.expert_file}: {hint}")
+                raise FileNotFoundError(
+                    f"task {self.name!r} needs the expert file {self.expert_file}: {hint}"
+                )
             expert_path = Path(directory) / self.expert_file
         path = Path(expert_path)
         if path.is_dir():

@@ -1,4 +1,4 @@
-"""DAPG expert files: the pickle and the npz agree, a malicious pickle is refused unrun, errors name the file."""
+"""DAPG expert files: pickle and npz agree, a malicious pickle is refused unrun, errors name the file."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ import pytest
 
 from dataset_tools.experts.dapg import DapgWeights, RestrictedUnpickler, load_dapg_weights
 from dataset_tools.tasks import get_task
-
 
 EXPERT_DIR = Path(os.environ["REPADAPT_EXPERT_DIR"])  # set by conftest.py
 

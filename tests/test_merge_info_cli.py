@@ -23,8 +23,11 @@ REPO = Path(__file__).resolve().parents[1]
 def merged(recorded, tmp_path_factory):
     root = tmp_path_factory.mktemp("merged") / "pc"
     merge_datasets(
-        ["local/pendulum", "local/cartpole"], [recorded("pendulum", 3), recorded("cartpole", 2)],
-        "local/pc", root, progress=False,
+        ["local/pendulum", "local/cartpole"],
+        [recorded("pendulum", 3), recorded("cartpole", 2)],
+        "local/pc",
+        root,
+        progress=False,
     )
     return root
 
@@ -44,7 +47,10 @@ def test_merge_pads_each_task_and_keeps_its_own_frames(recorded, merged):
 
 def test_merge_keeps_each_tasks_true_sizes_and_statistics(recorded, merged):
     specs = read_task_specs(merged)
-    assert {n: (s.state_dim, s.action_dim) for n, s in specs.items()} == {"pendulum": (3, 1), "cartpole": (4, 1)}
+    assert {n: (s.state_dim, s.action_dim) for n, s in specs.items()} == {
+        "pendulum": (3, 1),
+        "cartpole": (4, 1),
+    }
     assert specs["pendulum"] == read_task_specs(recorded("pendulum", 3))["pendulum"]
 
 
@@ -103,16 +109,29 @@ def test_truncated_parquet_names_the_dataset(recorded, tmp_path, capsys):
 
 def test_cli_record_info_and_merge_end_to_end(tmp_path):
     def run(*args):
-        return subprocess.run([sys.executable, "-m", "dataset_tools.cli", *args], cwd=REPO,
-                              capture_output=True, text=True, timeout=300)
+        return subprocess.run(
+            [sys.executable, "-m", "dataset_tools.cli", *args],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
 
     a, b = tmp_path / "a", tmp_path / "b"
     r = run("record", "--task=pendulum", "--num_episodes=2", "--repo_id=local/a", f"--root={a}")
     assert r.returncode == 0, r.stderr
     assert "recorded 2 episodes (400 frames) of pendulum" in r.stdout
-    assert run("record", "--task=cartpole", "--num_episodes=1", "--repo_id=local/b", f"--root={b}").returncode == 0
-    r = run("merge", "--repo_ids=['local/a','local/b']", f"--roots=['{a}','{b}']", "--repo_id=local/ab",
-            f"--root={tmp_path / 'ab'}")
+    assert (
+        run("record", "--task=cartpole", "--num_episodes=1", "--repo_id=local/b", f"--root={b}").returncode
+        == 0
+    )
+    r = run(
+        "merge",
+        "--repo_ids=['local/a','local/b']",
+        f"--roots=['{a}','{b}']",
+        "--repo_id=local/ab",
+        f"--root={tmp_path / 'ab'}",
+    )
     assert r.returncode == 0, r.stderr
     r = run("info", "--repo_id=local/ab", f"--root={tmp_path / 'ab'}")
     assert "task pendulum: 2 episodes, state/action 3/1" in r.stdout
@@ -136,7 +155,9 @@ def test_cli_bad_input_gives_a_clear_message(args, message, tmp_path, capsys):
 
 
 def test_cli_missing_dapg_file_says_where_to_get_it(tmp_path, capsys):
-    code = main(["record", "--task=door", f"--expert_path={tmp_path / 'nope.pickle'}", f"--root={tmp_path / 'd'}"])
+    code = main(
+        ["record", "--task=door", f"--expert_path={tmp_path / 'nope.pickle'}", f"--root={tmp_path / 'd'}"]
+    )
     assert code == 1
     err = capsys.readouterr().err
     assert "nope.pickle does not exist" in err and "aravindr93/hand_dapg" in err

@@ -65,8 +65,9 @@ def test_failed_episodes_are_dropped_unless_kept(tmp_path):
     )
     assert kept.attempted == 3 and kept.successes < 3
     with pytest.raises(RuntimeError, match=r"succeeded in \d+ of 4 episodes.*--keep_failures=true"):
-        record_dataset("pendulum", 3, "local/p", tmp_path / "only", expert_noise=3.0, max_attempts=4,
-                       progress=False)
+        record_dataset(
+            "pendulum", 3, "local/p", tmp_path / "only", expert_noise=3.0, max_attempts=4, progress=False
+        )
     assert not (tmp_path / "only").exists()
 
 
@@ -121,9 +122,19 @@ def test_lerobot_dataset_viz_saves_a_rerun_file(recorded, tmp_path):
     root = recorded("pendulum", 3)
     viz = Path(sys.executable).parent / "lerobot-dataset-viz"
     subprocess.run(
-        [str(viz), "--repo-id=local/pendulum", f"--root={root}", "--episode-index=1", "--save=1",
-         f"--output-dir={tmp_path}", "--num-workers=0"],
-        check=True, capture_output=True, timeout=180, env={**os.environ, "HF_HUB_OFFLINE": "1"},
+        [
+            str(viz),
+            "--repo-id=local/pendulum",
+            f"--root={root}",
+            "--episode-index=1",
+            "--save=1",
+            f"--output-dir={tmp_path}",
+            "--num-workers=0",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=180,
+        env={**os.environ, "HF_HUB_OFFLINE": "1"},
     )
     (rrd,) = tmp_path.glob("*.rrd")
     from rerun.experimental import RrdReader

@@ -87,7 +87,9 @@ def test_any_metaworld_v3_environment_with_a_scripted_policy_is_a_task():
 
 
 def test_unknown_task_lists_the_valid_names():
-    with pytest.raises(ValueError, match="unknown task 'pendulun'; valid names: pendulum, cartpole, window-open"):
+    with pytest.raises(
+        ValueError, match="unknown task 'pendulun'; valid names: pendulum, cartpole, window-open"
+    ):
         get_task("pendulun")
 
 

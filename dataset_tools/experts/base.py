@@ -39,5 +39,5 @@ class Expert(ABC):
         action = np.clip(action, self.action_low, self.action_high).astype(np.float32)
         return action if obs.ndim > 1 else action[0]
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 (optional hook, not abstract)
         """Called at the start of every episode; stateless experts ignore it."""

@@ -143,7 +143,9 @@ def load_dapg_weights(path: str | os.PathLike) -> DapgWeights:
     try:
         if path.suffix == ".npz":
             with np.load(path) as data:
-                return DapgWeights(**{k: data[k].astype(np.float64) for k in DapgWeights.__dataclass_fields__})
+                return DapgWeights(
+                    **{k: data[k].astype(np.float64) for k in DapgWeights.__dataclass_fields__}
+                )
         return _weights_from_pickle(path)
     except pickle.UnpicklingError as err:
         raise pickle.UnpicklingError(f"cannot read expert file {path}: {err}") from err
