@@ -1,0 +1,172 @@
+"""End to end: source training then adaptation, with the real lerobot-train CLI and with repadapt-train."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from policy_fixtures import make_merged_dataset, make_pendulum_dataset
+from safetensors.torch import load_file
+
+from policies.repadapt import train_fast
+from policies.repadapt.modeling_repadapt import RepAdaptPolicy
+
+VENV_BIN = Path(sys.executable).parent
+COMMON = [
+    "--policy.device=cpu",
+    "--policy.push_to_hub=false",
+    "--wandb.enable=false",
+    "--env_eval_freq=0",
+    "--num_workers=0",
+    "--log_freq=50",
+    "--policy.hidden_dim=64",
+]
+LEROBOT_TRAIN_BUDGET_S = 90  # both lerobot-train stages together
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("e2e")
+    pendulum, _ = make_pendulum_dataset(root / "pendulum", n_episodes=3, steps=40)
+    merged, _ = make_merged_dataset(root / "merged", n_pendulum=3, n_cartpole=2, steps=40)
+    return {"pendulum": pendulum, "merged": merged}
+
+
+def dataset_args(name: str, root: Path) -> list[str]:
+    return [f"--dataset.repo_id=local/{name}", f"--dataset.root={root}"]
+
+
+def lerobot_train(args: list[str], timeout: float) -> None:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    result = subprocess.run(
+        [str(VENV_BIN / "lerobot-train"), *COMMON, *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+    )
+    assert result.returncode == 0, result.stderr[-4000:]
+
+
+def check_adapted(pretrained: Path) -> RepAdaptPolicy:
+    policy = RepAdaptPolicy.from_pretrained(pretrained)
+    assert policy.config.task_names == ["pendulum", "cartpole"]
+    assert policy.config.target_tasks == ["cartpole"]
+    pendulum = policy.select_action({"observation.state": torch.randn(5, 3), "task": ["pendulum"] * 5})
+    cartpole = policy.select_action({"observation.state": torch.randn(5, 4), "task": ["cartpole"] * 5})
+    assert pendulum.shape == (5, 1) and cartpole.shape == (5, 1)
+    assert torch.isfinite(pendulum).all() and torch.isfinite(cartpole).all()
+    train_cfg = json.loads((pretrained / "train_config.json").read_text())
+    assert [t["name"] for t in train_cfg["policy"]["tasks"]] == ["pendulum", "cartpole"]
+    assert train_cfg["policy"]["target_tasks"] == ["cartpole"]
+    return policy
+
+
+@pytest.mark.slow
+def test_lerobot_train_learns_a_source_then_adapts_to_a_target(data, tmp_path):
+    start = time.monotonic()
+    lerobot_train(
+        [
+            "--policy.type=repadapt",
+            *dataset_args("pendulum", data["pendulum"]),
+            f"--output_dir={tmp_path / 'source'}",
+            "--steps=100",
+            "--batch_size=32",
+            "--save_freq=100",
+        ],
+        timeout=LEROBOT_TRAIN_BUDGET_S,
+    )
+    source = tmp_path / "source" / "checkpoints" / "last" / "pretrained_model"
+    assert (source / "model.safetensors").is_file()
+    assert (tmp_path / "source" / "checkpoints" / "000100" / "training_state").is_dir()
+    lerobot_train(
+        [
+            f"--policy.path={source}",
+            *dataset_args("merged", data["merged"]),
+            f"--output_dir={tmp_path / 'adapted'}",
+            "--policy.review_prob=0.1",
+            "--steps=100",
+            "--batch_size=32",
+            "--save_freq=100",
+        ],
+        timeout=max(1.0, LEROBOT_TRAIN_BUDGET_S - (time.monotonic() - start)),
+    )
+    adapted = check_adapted(tmp_path / "adapted" / "checkpoints" / "last" / "pretrained_model")
+    assert adapted.config.review_prob == 0.1
+    assert time.monotonic() - start < LEROBOT_TRAIN_BUDGET_S
+
+
+def repadapt_train(monkeypatch, args: list[str]) -> None:
+    """Run the repadapt-train console entry point in this process with these CLI flags."""
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setattr(sys, "argv", ["repadapt-train", *COMMON, *args])
+    train_fast.main()
+
+
+def test_repadapt_train_learns_a_source_then_adapts_to_a_target(data, tmp_path, monkeypatch):
+    repadapt_train(
+        monkeypatch,
+        [
+            "--policy.type=repadapt",
+            *dataset_args("pendulum", data["pendulum"]),
+            f"--output_dir={tmp_path / 'source'}",
+            "--steps=200",
+            "--batch_size=64",
+            "--save_freq=100",
+        ],
+    )
+    checkpoints = tmp_path / "source" / "checkpoints"
+    assert sorted(p.name for p in checkpoints.iterdir()) == ["000100", "000200", "last"]
+    assert (checkpoints / "last").resolve() == (checkpoints / "000200").resolve()
+    for part in ("training_state/training_step.json", "training_state/optimizer_state.safetensors"):
+        assert (checkpoints / "000200" / part).is_file()
+    source = checkpoints / "last" / "pretrained_model"
+    assert json.loads((source / "config.json").read_text())["type"] == "repadapt"
+
+    repadapt_train(
+        monkeypatch,
+        [
+            f"--policy.path={source}",
+            *dataset_args("merged", data["merged"]),
+            f"--output_dir={tmp_path / 'adapted'}",
+            "--policy.review_prob=0.5",
+            "--steps=100",
+            "--batch_size=64",
+            "--save_freq=100",
+        ],
+    )
+    adapted = check_adapted(tmp_path / "adapted" / "checkpoints" / "last" / "pretrained_model")
+    assert adapted.config.review_prob == 0.5
+
+    # --resume keeps the target (and the step count) from the checkpoint
+    train_config = tmp_path / "adapted" / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+    repadapt_train(monkeypatch, ["--resume=true", f"--config_path={train_config}", "--steps=150"])
+    resumed = check_adapted(tmp_path / "adapted" / "checkpoints" / "last" / "pretrained_model")
+    assert resumed.config.review_prob == 0.5
+    step = json.loads((tmp_path / "adapted/checkpoints/last/training_state/training_step.json").read_text())
+    assert step["step"] == 150
+
+
+def test_repadapt_train_with_the_same_seed_gives_the_same_weights(data, tmp_path, monkeypatch):
+    weights = []
+    for run in ("a", "b"):
+        repadapt_train(
+            monkeypatch,
+            [
+                "--policy.type=repadapt",
+                *dataset_args("merged", data["merged"]),
+                f"--output_dir={tmp_path / run}",
+                "--steps=30",
+                "--batch_size=32",
+                "--seed=7",
+            ],
+        )
+        weights.append(
+            load_file(tmp_path / run / "checkpoints" / "last" / "pretrained_model" / "model.safetensors")
+        )
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
