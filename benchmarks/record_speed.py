@@ -18,10 +18,10 @@ from dataset_tools.tasks import get_task, run_episode
 
 
 def raw_rate(name: str, episodes: int) -> tuple[float, int]:
+    start, steps = time.perf_counter(), 0  # like record_dataset, the time includes making the env
     task = get_task(name)
     env = task.make_env()
     expert = task.make_expert(env)
-    start, steps = time.perf_counter(), 0
     for seed in range(episodes):
         rows, _ = run_episode(env, expert.act, seed)
         steps += len(rows)

@@ -15,6 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dataset_tools.atomic import atomic_directory
+from dataset_tools.fast_writer import skip_needless_image_embedding
 from dataset_tools.dataset_io import load_frames
 from dataset_tools.record import ACTION, STATE
 from policies.repadapt.task_spec import TaskSpec, read_task_specs, write_task_specs
@@ -79,7 +80,7 @@ def merge_datasets(
     if len(fps) > 1:
         # Each task keeps its own timing in the registry; the merged dataset's fps is nominal.
         fps = {max(fps)}
-    with atomic_directory(Path(root), overwrite) as staging:
+    with atomic_directory(Path(root), overwrite) as staging, skip_needless_image_embedding():
         out = LeRobotDataset.create(
             repo_id,
             fps=fps.pop(),

@@ -10,6 +10,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dataset_tools.atomic import atomic_directory
+from dataset_tools.fast_writer import skip_needless_image_embedding
 from dataset_tools.tasks import Task, get_task, run_episode
 from policies.repadapt.task_spec import TaskSpec, write_task_specs
 
@@ -112,7 +113,7 @@ def record_dataset(
     renderer = Renderer(task, env) if render else None
     max_attempts = max_attempts or 3 * num_episodes + 10
     root = Path(root)
-    with atomic_directory(root, overwrite) as staging:
+    with atomic_directory(root, overwrite) as staging, skip_needless_image_embedding():
         dataset = None
         kept_seeds: list[int] = []
         states, actions = [], []
