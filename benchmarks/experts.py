@@ -60,7 +60,8 @@ def main() -> None:
     for r in rows:
         print(
             f"| {r['task']} | {r['episodes']} ({r['seeds'][0]}–{r['seeds'][1]}) | {r['noise']} | "
-            f"{100 * r['success_rate']:.0f}% | {r['return_mean']:.1f} ± {r['return_std']:.1f} | {r['wall_s']:.1f} |"
+            f"{100 * r['success_rate']:.0f}% | {r['return_mean']:.1f} ± {r['return_std']:.1f} | "
+            f"{r['wall_s']:.1f} |"
         )
 
 

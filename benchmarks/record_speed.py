@@ -49,13 +49,22 @@ def main() -> None:
     for name in args.tasks.split(","):
         raw_s, raw_steps = raw_rate(name, args.episodes)
         rec_s, rec_steps = record_rate(name, args.episodes)
-        rows.append({"task": name, "episodes": args.episodes, "raw_steps_per_s": raw_steps / raw_s,
-                     "record_steps_per_s": rec_steps / rec_s, "ratio": (rec_s / rec_steps) / (raw_s / raw_steps)})
+        rows.append(
+            {
+                "task": name,
+                "episodes": args.episodes,
+                "raw_steps_per_s": raw_steps / raw_s,
+                "record_steps_per_s": rec_steps / rec_s,
+                "ratio": (rec_s / rec_steps) / (raw_s / raw_steps),
+            }
+        )
     print("| task | episodes | raw steps/s | record steps/s | record cost / raw cost |")
     print("| --- | --- | --- | --- | --- |")
     for r in rows:
-        print(f"| {r['task']} | {r['episodes']} | {r['raw_steps_per_s']:.0f} | {r['record_steps_per_s']:.0f} | "
-              f"{r['ratio']:.2f}× |")
+        print(
+            f"| {r['task']} | {r['episodes']} | {r['raw_steps_per_s']:.0f} | {r['record_steps_per_s']:.0f} | "
+            f"{r['ratio']:.2f}× |"
+        )
     out = Path(__file__).parent / "results" / "record_speed.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(rows, indent=2))

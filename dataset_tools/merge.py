@@ -15,8 +15,8 @@ import numpy as np
 from tqdm import tqdm
 
 from dataset_tools.atomic import atomic_directory
-from dataset_tools.fast_writer import skip_needless_image_embedding
 from dataset_tools.dataset_io import load_frames
+from dataset_tools.fast_writer import skip_needless_image_embedding
 from dataset_tools.record import ACTION, STATE
 from policies.repadapt.task_spec import TaskSpec, read_task_specs, write_task_specs
 
