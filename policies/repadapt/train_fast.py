@@ -13,7 +13,8 @@ Sampling matches lerobot-train's in kind: every epoch is a fresh random permutat
 frames, cut into batches of ``batch_size`` (the last one may be smaller). It is seeded by
 ``--seed``: the same seed gives the same weights. Batches hold exactly what LeRobot's
 preprocessor would give this policy (its normalisation is IDENTITY), so the preprocessor is
-built and saved with the checkpoint but not run per step.
+built and saved with the checkpoint but not run per step. Adam runs PyTorch's fused kernel
+(the same update as lerobot-train's, computed in fewer operations).
 
 Not supported (rejected with an error): environment evaluation during training
 (``--env_eval_freq`` > 0 with an env), held-out eval (``--eval_steps``), PEFT, reward models,
@@ -168,6 +169,20 @@ def _make_processors(cfg: TrainPipelineConfig, policy, dataset: LeRobotDataset):
     )
 
 
+def use_fused_adam(optimizer: torch.optim.Optimizer) -> None:
+    """Switch a fresh Adam/AdamW to PyTorch's fused kernel (same update, fewer small ops).
+
+    For a policy this small the per-parameter loop of the default implementation costs as much
+    as the networks. Must run before the first step (the step counters are created then).
+    """
+    if type(optimizer) not in (torch.optim.Adam, torch.optim.AdamW):
+        return
+    params = [p for g in optimizer.param_groups for p in g["params"]]
+    if all(p.dtype == torch.float32 and p.device.type in ("cpu", "cuda") for p in params):
+        for group in optimizer.param_groups:
+            group["fused"], group["foreach"] = True, False
+
+
 def train(cfg: TrainPipelineConfig) -> Path:
     """Train a repadapt policy as configured; return the last checkpoint's pretrained_model dir."""
     cfg.validate()
@@ -186,6 +201,7 @@ def train(cfg: TrainPipelineConfig) -> Path:
     policy = make_policy(cfg=cfg.policy, ds_meta=dataset.meta, rename_map=cfg.rename_map)
     preprocessor, postprocessor = _make_processors(cfg, policy, dataset)
     optimizer, scheduler = make_optimizer_and_scheduler(cfg, policy)
+    use_fused_adam(optimizer)
     grad_clip = cfg.optimizer.grad_clip_norm
 
     step = 0
@@ -207,7 +223,7 @@ def train(cfg: TrainPipelineConfig) -> Path:
         loss, logs = policy.forward(batch)
         loss.backward()
         if grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip)
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip, foreach=True)
         optimizer.step()
         optimizer.zero_grad(set_to_none=True)
         if scheduler is not None:
