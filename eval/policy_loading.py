@@ -224,16 +224,17 @@ def _policy_type(directory: Path, flag: str) -> str:
 
 def load_checkpoint(path: str | Path, device: str = "cpu") -> LeRobotPolicy:
     """Load a LeRobot checkpoint of any registered policy type, with its processors, on ``device``."""
+    flag = f"--policy.path={path}"
+    directory = resolve_checkpoint_dir(path)  # before the slow imports: a wrong path fails fast
+    policy_type = _policy_type(directory, flag)
+
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
     from lerobot.utils.import_utils import register_third_party_plugins
 
     import policies.repadapt.configuration_repadapt  # noqa: F401  (the repadapt type, plugin or not)
 
-    flag = f"--policy.path={path}"
-    directory = resolve_checkpoint_dir(path)
     register_third_party_plugins()
-    policy_type = _policy_type(directory, flag)
     if policy_type not in PreTrainedConfig.get_known_choices():
         raise EvalInputError(
             f"{flag}: policy type {policy_type!r} is not a registered LeRobot policy "
