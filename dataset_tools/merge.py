@@ -20,9 +20,11 @@ from dataset_tools.fast_writer import skip_needless_image_embedding
 from dataset_tools.record import ACTION, STATE
 from policies.repadapt.task_spec import TaskSpec, read_task_specs, write_task_specs
 
+ENV_STATE = "observation.environment_state"
 
-def merged_features(state_dim: int, action_dim: int) -> dict:
-    return {
+
+def merged_features(state_dim: int, action_dim: int, environment_state: bool = False) -> dict:
+    features = {
         STATE: {
             "dtype": "float32",
             "shape": (state_dim,),
@@ -37,6 +39,9 @@ def merged_features(state_dim: int, action_dim: int) -> dict:
         "next.success": {"dtype": "bool", "shape": (1,), "names": None},
         "next.done": {"dtype": "bool", "shape": (1,), "names": None},
     }
+    if environment_state:  # for LeRobot policies that need it (ACT): the same padded state
+        features[ENV_STATE] = {**features[STATE], "names": list(features[STATE]["names"])}
+    return features
 
 
 def _union_specs(sources: list[tuple[str, dict[str, TaskSpec]]]) -> dict[str, TaskSpec]:
@@ -64,8 +69,13 @@ def merge_datasets(
     root: str | os.PathLike,
     overwrite: bool = False,
     progress: bool = True,
+    environment_state: bool = False,
 ) -> Path:
-    """Write one dataset holding every episode of the inputs, padded to the largest sizes."""
+    """Write one dataset holding every episode of the inputs, padded to the largest sizes.
+
+    ``environment_state`` also stores the padded state as ``observation.environment_state``, which
+    LeRobot's ACT needs when there is no image.
+    """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     if len(repo_ids) != len(roots):
@@ -84,7 +94,7 @@ def merge_datasets(
         out = LeRobotDataset.create(
             repo_id,
             fps=fps.pop(),
-            features=merged_features(state_dim, action_dim),
+            features=merged_features(state_dim, action_dim, environment_state),
             root=staging.path,
             robot_type="repadapt-merged",
             use_videos=False,
@@ -95,16 +105,17 @@ def merge_datasets(
         for frames in inputs:
             for episode in frames.episodes():
                 for i in range(len(episode["state"])):
-                    out.add_frame(
-                        {
-                            STATE: _pad(episode["state"][i], state_dim),
-                            ACTION: _pad(episode["action"][i], action_dim),
-                            "next.reward": np.array([episode["reward"][i]], dtype=np.float32),
-                            "next.success": np.array([episode["success"][i]], dtype=bool),
-                            "next.done": np.array([episode["done"][i]], dtype=bool),
-                            "task": episode["task"][i],
-                        }
-                    )
+                    frame = {
+                        STATE: _pad(episode["state"][i], state_dim),
+                        ACTION: _pad(episode["action"][i], action_dim),
+                        "next.reward": np.array([episode["reward"][i]], dtype=np.float32),
+                        "next.success": np.array([episode["success"][i]], dtype=bool),
+                        "next.done": np.array([episode["done"][i]], dtype=bool),
+                        "task": episode["task"][i],
+                    }
+                    if environment_state:
+                        frame[ENV_STATE] = frame[STATE].copy()
+                    out.add_frame(frame)
                 out.save_episode()
                 bar.update(1)
         bar.close()
