@@ -9,6 +9,9 @@ from pathlib import Path
 
 import pytest
 import torch
+from lerobot.configs import FeatureType, PolicyFeature, PreTrainedConfig
+from lerobot.policies import make_pre_post_processors
+from lerobot.policies.factory import get_policy_class
 from policy_fixtures import make_merged_dataset, make_pendulum_dataset
 from safetensors.torch import load_file
 
@@ -95,9 +98,31 @@ def test_lerobot_train_learns_a_source_then_adapts_to_a_target(data, tmp_path):
         ],
         timeout=max(1.0, LEROBOT_TRAIN_BUDGET_S - (time.monotonic() - start)),
     )
-    adapted = check_adapted(tmp_path / "adapted" / "checkpoints" / "last" / "pretrained_model")
+    pretrained = tmp_path / "adapted" / "checkpoints" / "last" / "pretrained_model"
+    adapted = check_adapted(pretrained)
     assert adapted.config.review_prob == 0.1
     assert time.monotonic() - start < LEROBOT_TRAIN_BUDGET_S
+    check_eval_path(pretrained, adapted)
+
+
+def check_eval_path(pretrained: Path, trained: RepAdaptPolicy) -> None:
+    """Load as lerobot-eval does (make_policy from an env's features, saved processors) and act."""
+    cfg = PreTrainedConfig.from_pretrained(pretrained)
+    cfg.pretrained_path = pretrained
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (1,))}  # what an env's features give
+    policy = get_policy_class("repadapt").from_pretrained(pretrained, config=cfg)
+    pre, post = make_pre_post_processors(
+        policy_cfg=cfg,
+        pretrained_path=pretrained,
+        preprocessor_overrides={"device_processor": {"device": "cpu"}},
+    )
+    for task, dim in (("pendulum", 3), ("cartpole", 4)):
+        state = torch.randn(dim)
+        observation = pre({"observation.state": state, "task": task})
+        action = post(policy.select_action(observation))
+        assert action.shape == (1, 1)
+        want = trained.select_action({"observation.state": state[None], "task": [task]})
+        torch.testing.assert_close(action, want)
 
 
 def repadapt_train(monkeypatch, args: list[str]) -> None:
