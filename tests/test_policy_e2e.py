@@ -31,6 +31,15 @@ COMMON = [
 LEROBOT_TRAIN_BUDGET_S = 90  # both lerobot-train stages together
 
 
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Small networks on a shared 2-core machine: one thread is faster and far steadier under load."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     root = tmp_path_factory.mktemp("e2e")
@@ -44,7 +53,7 @@ def dataset_args(name: str, root: Path) -> list[str]:
 
 
 def lerobot_train(args: list[str], timeout: float) -> None:
-    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
     result = subprocess.run(
         [str(VENV_BIN / "lerobot-train"), *COMMON, *args],
         capture_output=True,
