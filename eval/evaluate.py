@@ -114,6 +114,9 @@ def evaluate(
         render: camera frames in the Rerun log.
         dataset_root, demo_seeds: more demonstration seeds to keep out of the evaluation.
 
+    With ``batch_size > 1`` the episodes run in worker processes started by ``forkserver``: a
+    script that calls ``evaluate`` at import time must guard it with ``if __name__ == "__main__"``.
+
     Raises:
         EvalInputError: bad input (unknown task, unloadable policy, a policy that does not fit
             the task, an unwritable output), before any episode runs.
@@ -135,11 +138,14 @@ def evaluate(
         bar.update(len(results))
         bar.set_postfix(success=f"{sum(r.success for r in done)}/{len(done)}")
 
-    rollout_started = time.perf_counter()
+    timing = {"setup_s": time.perf_counter() - started, "recorded_s": 0.0, "env_start_s": 0.0}
+    timing["vector_s"] = 0.0
+    recorded: list[EpisodeResult] = []
+    batched: list[EpisodeResult] = []
     try:
         with single_torch_thread():
-            recorded: list[EpisodeResult] = []
             if n_recorded:
+                t0 = time.perf_counter()
                 recorded = run_recorded_episodes(
                     task_obj,
                     eval_policy,
@@ -148,19 +154,23 @@ def evaluate(
                     render=render,
                     on_episode=lambda r: advance([r]),
                 )
+                timing["recorded_s"] = time.perf_counter() - t0
             rest = plan.seeds[n_recorded:]
-            batched: list[EpisodeResult] = []
             if rest:
+                t0 = time.perf_counter()
                 vec = make_vector_env(task_obj.name, min(batch_size, len(rest)))
+                timing["env_start_s"] = time.perf_counter() - t0
                 try:
+                    t0 = time.perf_counter()
                     batched = run_vector_episodes(
                         vec, eval_policy, task_obj.name, rest, task_obj.episode_length, on_batch=advance
                     )
+                    timing["vector_s"] = time.perf_counter() - t0
                 finally:
                     vec.close()
     finally:
         bar.close()
-    rollout_s = time.perf_counter() - rollout_started
+    vector_steps = sum(r.length for r in batched)
 
     metrics: dict[str, Any] = {
         "task": task_obj.name,
@@ -171,8 +181,8 @@ def evaluate(
         **summarize(recorded + batched),
         "rerun": {"path": str(rerun_path), "episodes": n_recorded, "render": render} if n_recorded else None,
         "versions": versions(),
-        "rollout_time_s": rollout_s,
-        "steps_per_s": sum(r.length for r in recorded + batched) / rollout_s if rollout_s > 0 else None,
+        "timing": timing,
+        "steps_per_s": vector_steps / timing["vector_s"] if timing["vector_s"] > 0 else None,
         "wall_time_s": time.perf_counter() - started,
         "finished_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
     }

@@ -164,7 +164,7 @@ class LeRobotPolicy(EvalPolicy):
     def act(self, states: np.ndarray, task: str) -> np.ndarray:
         torch = self.torch
         n = len(states)
-        state = torch.from_numpy(np.asarray(states, dtype=np.float32).reshape(n, -1))
+        state = torch.tensor(np.asarray(states).reshape(n, -1), dtype=torch.float32)  # copied: queues keep it
         batch: dict[str, Any] = {STATE_KEY: state, "task": [task] * n}
         if self.wants_env_state:
             batch[ENV_STATE_KEY] = state

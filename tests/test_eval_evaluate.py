@@ -33,7 +33,7 @@ METRICS_KEYS = {
     "episodes",
     "rerun",
     "versions",
-    "rollout_time_s",
+    "timing",
     "steps_per_s",
     "wall_time_s",
     "finished_at",
