@@ -32,7 +32,7 @@ def run(task_name: str, episodes: int, scene: bool, images: bool) -> dict:
     handles = mujoco_handles(env) if scene else None
     rng = np.random.default_rng(0)
     means = {"door": rng.normal(size=16), "hammer": rng.normal(size=16)}
-    spent, steps, in_steps, in_close = 0.0, 0, 0.0, 0.0
+    spent, steps, in_steps, in_close, first = 0.0, 0, 0.0, 0.0, 0.0
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "run.rrd"
         t = time.perf_counter()
@@ -53,7 +53,10 @@ def run(task_name: str, episodes: int, scene: bool, images: bool) -> dict:
                 z = rng.normal(size=16)
                 t = time.perf_counter()
                 rec.log_step(step, obs, action, reward, success, z, means, frame, handles)
-                in_steps += time.perf_counter() - t
+                if step == 0:  # logs the MuJoCo model
+                    first += time.perf_counter() - t
+                else:
+                    in_steps += time.perf_counter() - t
                 steps += 1
                 obs = next_obs
                 if terminated or truncated:
@@ -68,12 +71,13 @@ def run(task_name: str, episodes: int, scene: bool, images: bool) -> dict:
         in_close = time.perf_counter() - t
         size = path.stat().st_size
     env.close()
-    total = spent + in_steps + in_close
+    total = spent + in_steps + in_close + first
     return {
         "steps": steps,
         "us_per_step": round(1e6 * total / steps, 1),  # everything, over all steps
-        "log_step_us": round(1e6 * in_steps / steps, 1),  # log_step calls alone
-        "episode_ms": round(1e3 * spent / episodes, 1),  # start/end_episode, a recorder
+        "log_step_us": round(1e6 * in_steps / (steps - episodes), 1),  # log_step, but the first
+        "first_step_ms": round(1e3 * first / episodes, 1),  # the first log_step of an episode
+        "episode_ms": round(1e3 * spent / episodes, 1),  # start/end_episode (and the recorder)
         "close_ms": round(1e3 * in_close, 1),  # merging the episodes into one .rrd
         "rrd_bytes": size,
     }
