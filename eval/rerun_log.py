@@ -173,6 +173,7 @@ class RolloutRecorder:
         self.task = task
         self.render = render
         self.camera = camera_entity(task)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmpdir = Path(tempfile.mkdtemp(prefix=".rerun-episodes-", dir=self.path.parent))
         self._files: list[Path] = []
         self._episode: _Episode | None = None
