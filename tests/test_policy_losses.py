@@ -60,7 +60,10 @@ def test_contrastive_loss_pulls_same_task_pairs_and_pushes_different_task_pairs(
 def test_contrastive_loss_averages_only_masked_pairs_of_a_broadcast_matrix():
     z = torch.tensor([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
     mask = torch.tensor([[False, True, False], [False, False, True], [False, False, False]])
-    loss = contrastive_loss(z[:, None], z[None, :], False, pair_mask=mask)
+    loss = contrastive_loss(z, z, False, pair_mask=mask, all_pairs=True)
+    assert contrastive_loss(z[:, None], z[None, :], False, pair_mask=mask).item() == pytest.approx(
+        loss.item()
+    )
     # pairs (0, 1): cos 0; (1, 2): cos 1/sqrt(2); different task -> loss = +cos.
     assert loss.item() == pytest.approx((0.0 + 1 / math.sqrt(2)) / 2)
 

@@ -74,17 +74,24 @@ class StepLosses:
 # ---------------------------------------------------------------------------------------------
 
 
-def negative_cosine_similarity(z_x: Tensor, z_y: Tensor) -> Tensor:
-    """d(z_x, z_y) = -(z_x . z_y) / (||z_x|| ||z_y||), paper section 4.1.1 (over the last dim).
+def negative_cosine_similarity(z_x: Tensor, z_y: Tensor, all_pairs: bool = False) -> Tensor:
+    """d(z_x, z_y) = -(z_x . z_y) / (||z_x|| ||z_y||), paper section 4.1.1.
 
     The extracted text drops the minus sign; the paper calls d a *negative* cosine similarity and
-    minimises it for same-task pairs. Broadcasts like ``F.cosine_similarity``.
+    minimises it for same-task pairs. Row by row for (N, n) inputs, or with ``all_pairs`` the
+    (N, M) matrix of every row of ``z_x`` against every row of ``z_y`` (one matmul).
     """
+    if all_pairs:
+        return -(F.normalize(z_x, dim=-1) @ F.normalize(z_y, dim=-1).T)
     return -F.cosine_similarity(z_x, z_y, dim=-1)
 
 
 def contrastive_loss(
-    z_x: Tensor, z_y: Tensor, same_task: Tensor | bool, pair_mask: Tensor | None = None
+    z_x: Tensor,
+    z_y: Tensor,
+    same_task: Tensor | bool,
+    pair_mask: Tensor | None = None,
+    all_pairs: bool = False,
 ) -> Tensor:
     """L_E(z_x, z_y) = 1[x=y] d(z_x, z_y) + 1[x!=y] (-d(z_x, z_y)), paper section 4.1.1.
 
@@ -92,12 +99,12 @@ def contrastive_loss(
     does for the noisy copy (section 4.1.3, Algorithm 1 line 8) and for the other task's
     embedding (Algorithm 2 lines 12 and 17): gradients reach E only through ``z_x``.
 
-    ``z_x`` and ``z_y`` broadcast against each other (pass ``z[:, None]`` and ``z_other[None]``
-    for all pairs of two sets); ``same_task`` is the indicator 1[x=y] per pair (or one bool for
-    all). The loss is the mean over the pairs, or over the pairs where ``pair_mask`` is true;
-    with no such pair it is 0.
+    Pairs are the rows of ``z_x`` and ``z_y`` side by side, or with ``all_pairs`` every row of
+    ``z_x`` with every row of ``z_y``. ``same_task`` is the indicator 1[x=y] per pair (or one
+    bool for all). The loss is the mean over the pairs, or over the pairs where ``pair_mask`` is
+    true; with no such pair it is 0.
     """
-    d = negative_cosine_similarity(z_x, z_y.detach())
+    d = negative_cosine_similarity(z_x, z_y.detach(), all_pairs=all_pairs)
     same = torch.as_tensor(same_task, device=d.device)
     per_pair = torch.where(same, d, -d)
     if pair_mask is None:
@@ -205,7 +212,7 @@ def algorithm1_step(
     loss_e = contrastive_loss(z, z_noisy, True)
     different = batch.task_ids[:, None] != batch.task_ids[None, :]
     if bool(different.any()):
-        loss_e = loss_e + contrastive_loss(z[:, None], z[None, :], False, pair_mask=different)
+        loss_e = loss_e + contrastive_loss(z, z, False, pair_mask=different, all_pairs=True)
     _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, batch, z, bc_weight)
     total = loss_e + loss_g + loss_d + bc_weight * bc
     return StepLosses(total, loss_e.detach(), loss_g.detach(), loss_d.detach(), bc.detach(), accuracy)
@@ -242,7 +249,7 @@ def _algorithm2_step(
     if len(other) > 0:
         with torch.no_grad():
             z_other = nets.encoder(other.state)
-        loss_e = loss_e + contrastive_loss(z[:, None], z_other[None, :], False)
+        loss_e = loss_e + contrastive_loss(z, z_other, False, all_pairs=True)
     if positive_pairs:
         with torch.no_grad():
             z_noisy = nets.encoder(noisy_state_copy(mine.state, mine.state_mask, noise_std))
