@@ -1,0 +1,1 @@
+"""``repadapt-experiment``: the paper's protocol end to end (section 5), with its baselines."""

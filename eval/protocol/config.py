@@ -1,0 +1,145 @@
+"""The experiment's configuration and its methods (the agent and the baselines)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from dataset_tools.tasks import PAIRS, get_task
+
+
+@dataclass
+class ExperimentConfig:
+    """``repadapt-experiment``: the paper's protocol (section 5.1) on one task pair.
+
+    Args:
+        pair: ``pendulum-cartpole``, ``window``, ``door-hammer`` or ``SOURCE:TARGET`` of registry tasks.
+        output_dir: where everything goes; running the same command again resumes.
+        seeds: one full repetition of the protocol per seed (data, training, evaluation).
+        review_prob: lambda of Algorithm 2 for the agent (paper: 0.1).
+        preset: ``default`` (our measured defaults) or ``paper`` (the paper's losses as written:
+            no behaviour cloning, D sees the action only).
+        source_episodes, target_episodes: demonstrations per task (paper: 30 and 15).
+        eval_episodes: evaluation episodes per policy and task (paper: 100).
+        source_steps, adapt_steps, batch_size: optimizer steps of source learning and adaptation.
+        curve_every, curve_episodes: evaluate adaptation checkpoints every this many steps, on
+            this many episodes per task (the paper's Figure 3).
+        methods: which of ``METHODS`` to run.
+        expert_noise: action noise of the experts when recording (fraction of the action range).
+        act_steps: lerobot-train steps of each ACT stage (LeRobot's loader is slow: ~5 steps/s).
+        ppo_steps: environment steps of each PPO stage (source, then target).
+        rerun_episodes: evaluation episodes of each final policy logged to Rerun.
+        eval_batch_size: parallel simulators per evaluation.
+    """
+
+    pair: str = "pendulum-cartpole"
+    output_dir: str = "outputs/pendulum-cartpole"
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    review_prob: float = 0.1
+    preset: str = "default"
+    source_episodes: int = 30
+    target_episodes: int = 15
+    eval_episodes: int = 100
+    source_steps: int = 3000
+    adapt_steps: int = 3000
+    batch_size: int = 256
+    curve_every: int = 500
+    curve_episodes: int = 10
+    methods: list[str] = field(
+        default_factory=lambda: [
+            "repadapt",
+            "repadapt_finetune",
+            "bc_finetune",
+            "bc_review",
+            "joint",
+            "act_finetune",
+            "expert",
+            "ppo_finetune",
+        ]
+    )
+    expert_noise: float = 0.1
+    act_steps: int = 400
+    ppo_steps: int = 50_000
+    rerun_episodes: int = 2
+    eval_batch_size: int = 10
+
+    def __post_init__(self) -> None:
+        self.source_task, self.target_task = resolve_pair(self.pair)
+        if not 0.0 <= self.review_prob <= 1.0:
+            raise ValueError(f"--review_prob must lie in [0, 1], got {self.review_prob}")
+        if self.preset not in PRESETS:
+            raise ValueError(f"--preset must be one of {', '.join(PRESETS)}, got {self.preset!r}")
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown:
+            raise ValueError(f"--methods: unknown {unknown}; choose from {', '.join(METHODS)}")
+        for flag in (
+            "source_episodes",
+            "target_episodes",
+            "eval_episodes",
+            "source_steps",
+            "adapt_steps",
+            "batch_size",
+            "curve_every",
+            "curve_episodes",
+            "eval_batch_size",
+        ):
+            if getattr(self, flag) < 1:
+                raise ValueError(f"--{flag} must be >= 1, got {getattr(self, flag)}")
+        if not self.seeds:
+            raise ValueError("--seeds must name at least one seed")
+
+    @property
+    def pair_name(self) -> str:
+        for name, tasks in PAIRS.items():
+            if tasks == (self.source_task, self.target_task):
+                return name
+        return f"{self.source_task}:{self.target_task}"
+
+
+def resolve_pair(pair: str) -> tuple[str, str]:
+    if pair in PAIRS:
+        return PAIRS[pair]
+    if ":" in pair:
+        source, target = pair.split(":", 1)
+        get_task(source), get_task(target)  # raise for unknown names
+        if source == target:
+            raise ValueError(f"--pair={pair}: source and target must differ")
+        return source, target
+    raise ValueError(f"--pair={pair!r}: choose {', '.join(PAIRS)} or SOURCE:TARGET of registry tasks")
+
+
+# Policy flags of each preset (lerobot-train style, applied to --policy.*).
+PRESETS: dict[str, dict[str, str]] = {
+    "default": {},
+    "paper": {"bc_weight": "0.0", "discriminator_input": "action"},
+}
+
+
+@dataclass(frozen=True)
+class Method:
+    """A way of learning the pair: the agent, or a baseline under the same protocol and data.
+
+    ``source`` names the source training a method starts from (methods sharing it share the
+    checkpoint); ``review`` is True for lambda = ``review_prob``, False for lambda = 0.
+    """
+
+    name: str
+    label: str
+    kind: str  # "repadapt" (our trainer), "joint", "act", "expert", "ppo"
+    source: str | None = None
+    review: bool = False
+    source_flags: dict[str, str] = field(default_factory=dict)
+
+
+BC_ONLY = {"contrastive_weight": "0.0", "adversarial_weight": "0.0", "bc_weight": "1.0"}
+METHODS: dict[str, Method] = {
+    "repadapt": Method("repadapt", "Agent + repetition adaptation (ours)", "repadapt", "agent", True),
+    "repadapt_finetune": Method(
+        "repadapt_finetune", "Agent + fine-tuning (λ = 0)", "repadapt", "agent", False
+    ),
+    "bc_finetune": Method("bc_finetune", "Behaviour cloning + fine-tuning", "repadapt", "bc", False, BC_ONLY),
+    "bc_review": Method("bc_review", "Behaviour cloning + review (λ)", "repadapt", "bc", True, BC_ONLY),
+    "joint": Method("joint", "Agent, joint training on both tasks", "joint"),
+    "act_finetune": Method("act_finetune", "LeRobot ACT (small) + fine-tuning", "act"),
+    "expert": Method("expert", "Expert", "expert"),
+    "ppo_finetune": Method("ppo_finetune", "PPO (stable-baselines3) + fine-tuning", "ppo"),
+}
