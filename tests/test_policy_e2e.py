@@ -10,12 +10,15 @@ from pathlib import Path
 import pytest
 import torch
 from lerobot.configs import FeatureType, PolicyFeature, PreTrainedConfig
+from lerobot.configs.default import DatasetConfig
+from lerobot.configs.train import TrainPipelineConfig
 from lerobot.policies import make_pre_post_processors
 from lerobot.policies.factory import get_policy_class
 from policy_fixtures import make_merged_dataset, make_pendulum_dataset
 from safetensors.torch import load_file
 
 from policies.repadapt import train_fast
+from policies.repadapt.configuration_repadapt import RepAdaptConfig
 from policies.repadapt.modeling_repadapt import RepAdaptPolicy
 
 VENV_BIN = Path(sys.executable).parent
@@ -204,3 +207,26 @@ def test_repadapt_train_with_the_same_seed_gives_the_same_weights(data, tmp_path
         )
     assert weights[0].keys() == weights[1].keys()
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
+def test_train_function_runs_source_and_adaptation_from_python(data, tmp_path):
+    def run(policy, dataset: str, out: str) -> Path:
+        cfg = TrainPipelineConfig(
+            dataset=DatasetConfig(repo_id=f"local/{dataset}", root=str(data[dataset])),
+            policy=policy,
+            output_dir=tmp_path / out,
+            steps=20,
+            batch_size=32,
+            save_freq=20,
+            log_freq=10,
+            env_eval_freq=0,
+            num_workers=0,
+        )
+        return train_fast.train(cfg)
+
+    source = run(RepAdaptConfig(device="cpu", push_to_hub=False, hidden_dim=32), "pendulum", "source")
+    assert source == tmp_path / "source" / "checkpoints" / "000020" / "pretrained_model"
+    policy = PreTrainedConfig.from_pretrained(source, cli_overrides=["--review_prob=0.2"])
+    policy.pretrained_path = source
+    adapted = RepAdaptPolicy.from_pretrained(run(policy, "merged", "adapted"))
+    assert adapted.config.target_tasks == ["cartpole"] and adapted.config.review_prob == 0.2
