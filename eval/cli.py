@@ -51,6 +51,7 @@ class EvalArgs:
         output: where metrics.json is written (atomically).
         rerun, rerun_episodes, render: log the first episodes to a Rerun .rrd, with camera frames.
         dataset_root, demo_seeds: more demonstration seeds to keep out of the evaluation.
+        workers: at most this many worker processes (default: one per core).
         progress: show a progress bar.
     """
 
@@ -65,6 +66,7 @@ class EvalArgs:
     render: bool = False
     dataset_root: str | None = None
     demo_seeds: list[int] = field(default_factory=list)
+    workers: int | None = None
     progress: bool = True
 
 
@@ -105,6 +107,7 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
         device=args.policy.device,
         dataset_root=args.dataset_root,
         demo_seeds=args.demo_seeds,
+        workers=args.workers,
     )
     print(f"{summary_line(metrics)} -> {metrics['output']}")
     return metrics

@@ -4,7 +4,7 @@ Seeds run consecutively from ``seed``, skipping every seed the policy's demonstr
 recorded with (a repadapt policy's ``config.tasks[...].seeds``, plus ``dataset_root``'s
 ``meta/repadapt_tasks.json`` and ``demo_seeds`` when given). The first ``rerun_episodes``
 episodes run in-process and are logged to Rerun; the rest run ``batch_size`` at a time in a
-vector env (worker processes when ``batch_size > 1``).
+vector env (``AsyncVectorEnv`` workers, at most one per core, when ``batch_size > 1``).
 """
 
 from __future__ import annotations
@@ -19,12 +19,12 @@ from typing import Any
 from tqdm import tqdm
 
 from dataset_tools.tasks import Task, get_task
+from eval.env_groups import BatchedEpisodes
 from eval.errors import EvalInputError
 from eval.metrics import EpisodeResult, check_writable, summarize, versions, write_json_atomic
 from eval.policy_loading import EvalPolicy, load_policy
 from eval.recorded_rollout import run_recorded_episodes
 from eval.seeds import SeedPlan, plan_seeds
-from eval.simulators import make_vector_env
 from eval.vector_rollout import run_vector_episodes
 
 
@@ -102,6 +102,7 @@ def evaluate(
     dataset_root: str | Path | None = None,
     demo_seeds: Iterable[int] = (),
     processors: tuple | None = None,
+    workers: int | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on ``task``; return the metrics dict (also written to ``output`` if given).
 
@@ -113,6 +114,8 @@ def evaluate(
         rerun_path, rerun_episodes: log the first ``rerun_episodes`` episodes to this ``.rrd``.
         render: camera frames in the Rerun log.
         dataset_root, demo_seeds: more demonstration seeds to keep out of the evaluation.
+        workers: at most this many worker processes (default: the number of cores); the
+            ``batch_size`` envs are spread over them.
 
     With ``batch_size > 1`` the episodes run in worker processes started by ``forkserver``: a
     script that calls ``evaluate`` at import time must guard it with ``if __name__ == "__main__"``.
@@ -142,6 +145,7 @@ def evaluate(
     timing["vector_s"] = 0.0
     recorded: list[EpisodeResult] = []
     batched: list[EpisodeResult] = []
+    n_workers = 0
     try:
         with single_torch_thread():
             if n_recorded:
@@ -158,16 +162,17 @@ def evaluate(
             rest = plan.seeds[n_recorded:]
             if rest:
                 t0 = time.perf_counter()
-                vec = make_vector_env(task_obj.name, min(batch_size, len(rest)))
+                envs = BatchedEpisodes(task_obj.name, min(batch_size, len(rest)), workers)
                 timing["env_start_s"] = time.perf_counter() - t0
+                n_workers = envs.workers
                 try:
                     t0 = time.perf_counter()
                     batched = run_vector_episodes(
-                        vec, eval_policy, task_obj.name, rest, task_obj.episode_length, on_batch=advance
+                        envs, eval_policy, task_obj.name, rest, task_obj.episode_length, on_batch=advance
                     )
                     timing["vector_s"] = time.perf_counter() - t0
                 finally:
-                    vec.close()
+                    envs.close()
     finally:
         bar.close()
     vector_steps = sum(r.length for r in batched)
@@ -177,6 +182,7 @@ def evaluate(
         "policy": eval_policy.describe(),
         "seed": seed,
         "batch_size": batch_size,
+        "workers": n_workers,
         "seeds": plan.to_dict(),
         **summarize(recorded + batched),
         "rerun": {"path": str(rerun_path), "episodes": n_recorded, "render": render} if n_recorded else None,

@@ -1,11 +1,11 @@
-"""The registry's simulators as evaluation environments, single and vectorised.
+"""The registry's simulators as evaluation environments.
 
 Kept free of torch and LeRobot imports: ``AsyncVectorEnv`` workers import this module to build
 their environment, and a light import keeps worker start-up short.
 
-* :class:`HoldAfterEpisodeEnd` freezes a finished sub-environment, so a batch whose episodes end
-  at different times spends no simulation on the ones already done, and Gymnasium's autoreset
-  (``AutoresetMode.SAME_STEP``) cannot start an unseeded episode behind our back.
+* :class:`HoldAfterEpisodeEnd` freezes a finished sub-env of ``lerobot-eval``'s vector env, so a
+  batch whose episodes end at different times spends no simulation on the ones already done,
+  replays reward 0, and Gymnasium's autoreset cannot start an unseeded episode behind its back.
 * :class:`CameraFrames` renders real camera frames: Meta-World upright and without shadows.
 * :class:`LeRobotObservation` gives the raw state as LeRobot's ``agent_pos`` (and
   ``environment_state``) and carries the task string for ``lerobot-eval``.
@@ -89,47 +89,6 @@ def mujoco_model_data(env: gym.Env, task: Task) -> tuple | None:
     if task.family not in MUJOCO_FAMILIES:
         return None
     return env.unwrapped.model, env.unwrapped.data
-
-
-def _make_held_env(task_name: str) -> gym.Env:
-    return HoldAfterEpisodeEnd(make_task_env(task_name))
-
-
-FAMILY_MODULES = {
-    "classic": "gymnasium.envs.classic_control",
-    "metaworld": "metaworld",
-    "adroit": "gymnasium_robotics",
-}
-
-
-def preload_forkserver(task: Task) -> None:
-    """Import this module and the task's simulator once in the forkserver, not in every worker.
-
-    Workers fork from the forkserver, so with the imports done there a worker starts in
-    milliseconds instead of seconds (Meta-World's import alone takes ~2 s). Only takes effect
-    before the process's forkserver starts; later it is a no-op.
-    """
-    import multiprocessing
-
-    modules = ["__main__", __name__, FAMILY_MODULES[task.family]]
-    multiprocessing.get_context("forkserver").set_forkserver_preload(modules)
-
-
-def make_vector_env(task_name: str, num_envs: int) -> gym.vector.VectorEnv:
-    """``num_envs`` copies of the task: worker processes when more than one, else in-process.
-
-    Sub-envs are held after their episode ends (see :class:`HoldAfterEpisodeEnd`) and
-    autoreset in ``SAME_STEP`` mode, so a step's ``info["final_info"]`` has the finished
-    episodes' ``is_success``. Start episodes with ``reset(options={NEW_EPISODE_OPTION: True})``.
-    Observations are not copied (``copy=False``): the next step overwrites them.
-    """
-    fns = [lambda: _make_held_env(task_name) for _ in range(num_envs)]
-    mode = gym.vector.AutoresetMode.SAME_STEP
-    if num_envs == 1:
-        return gym.vector.SyncVectorEnv(fns, autoreset_mode=mode, copy=False)
-    # forkserver: workers never inherit torch threads or an EGL context of this process.
-    preload_forkserver(get_task(task_name))
-    return gym.vector.AsyncVectorEnv(fns, autoreset_mode=mode, context="forkserver", copy=False)
 
 
 class LeRobotObservation(gym.ObservationWrapper):

@@ -21,6 +21,7 @@ METRICS_KEYS = {
     "policy",
     "seed",
     "batch_size",
+    "workers",
     "seeds",
     "num_episodes",
     "num_successes",
@@ -248,3 +249,20 @@ def test_deterioration_is_points_and_relative_for_success_and_return():
     d = deterioration(before, after)
     assert d["success_points"] == pytest.approx(25.0) and d["success_relative"] == pytest.approx(0.25)
     assert d["return_drop"] == pytest.approx(20.0) and d["return_relative"] == pytest.approx(0.2)
+
+
+def test_envs_are_spread_evenly_over_at_most_one_worker_per_core():
+    from eval.env_groups import group_layout
+
+    assert group_layout(1) == (0, 1)  # in-process
+    assert group_layout(8, workers=2) == (2, 4)
+    assert group_layout(5, workers=2) == (2, 3)  # one spare env
+    assert group_layout(3, workers=8) == (3, 1)
+
+
+def test_uneven_groups_with_a_spare_env_give_the_same_episodes():
+    one = evaluate("expert:pendulum", "pendulum", num_episodes=5, seed=3, batch_size=1, progress=False)
+    grouped = evaluate(
+        "expert:pendulum", "pendulum", num_episodes=5, seed=3, batch_size=5, workers=2, progress=False
+    )
+    assert grouped["workers"] == 2 and grouped["episodes"] == one["episodes"]
