@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import draccus
+from draccus.utils import DecodingError, ParsingError
 
 from eval.errors import EvalInputError
 
@@ -37,7 +38,9 @@ EXIT_BAD_INPUT = 2
 class PolicyArgs:
     """``--policy.path``: a LeRobot checkpoint (pretrained_model dir) or ``expert:<task>``."""
 
+    # A LeRobot checkpoint's pretrained_model dir (or a training run's output dir), or expert:<task>
     path: str = ""
+    # Torch device of the policy
     device: str = "cpu"
 
 
@@ -56,16 +59,26 @@ class EvalArgs:
     """
 
     policy: PolicyArgs = field(default_factory=PolicyArgs)
+    # Registry task: pendulum, cartpole, window-open, window-close, door, hammer, or a Meta-World v3 name
     task: str = ""
+    # Episodes to evaluate
     num_episodes: int = 100
+    # First env seed; seeds of the policy's demonstrations are skipped
     seed: int = 1000
+    # Episodes run at once (worker processes when > 1)
     batch_size: int = 10
+    # metrics.json path (written atomically)
     output: str = "metrics.json"
+    # Rerun .rrd file for the first --rerun_episodes episodes
     rerun: str | None = None
     rerun_episodes: int = 3
+    # Camera frames in the Rerun log
     render: bool = False
+    # A repadapt dataset whose meta/repadapt_tasks.json seeds are skipped too
     dataset_root: str | None = None
+    # More demonstration seeds to skip, e.g. "[0,1,2]"
     demo_seeds: list[int] = field(default_factory=list)
+    # At most this many worker processes (default: one per core)
     workers: int | None = None
     progress: bool = True
 
@@ -175,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             run_compare(draccus.parse(CompareArgs, args=argv[1:], prog="repadapt-eval compare"))
         else:
             run_eval(draccus.parse(EvalArgs, args=argv, prog="repadapt-eval"))
-    except EvalInputError as err:
+    except (EvalInputError, DecodingError, ParsingError) as err:
         print(f"repadapt-eval: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
     return 0

@@ -222,3 +222,12 @@ def test_checkpoint_from_repadapt_train_evaluates_end_to_end(recorded, tmp_path,
     metrics = json.loads(out.read_text())
     assert metrics["policy"]["type"] == "repadapt" and metrics["num_episodes"] == 2
     assert [e["seed"] for e in metrics["episodes"]] == [1000, 1001]  # the demonstrations used seeds 0, 1
+
+
+def test_a_flag_that_does_not_parse_is_a_message_not_a_traceback(capsys):
+    _fails_with(
+        capsys,
+        ["--policy.path=expert:pendulum", "--task=pendulum", "--num_episodes=many"],
+        "num_episodes",
+        "many",
+    )
