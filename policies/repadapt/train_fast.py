@@ -16,6 +16,10 @@ preprocessor would give this policy (its normalisation is IDENTITY), so the prep
 built and saved with the checkpoint but not run per step. Adam runs PyTorch's fused kernel
 (the same update as lerobot-train's, computed in fewer operations).
 
+Threads: on a shared machine run it (and lerobot-train, when comparing) with
+``OMP_NUM_THREADS=1``; with more threads than free cores, PyTorch's thread pool stalls and a
+step of this small policy can take 20x longer.
+
 Not supported (rejected with an error): environment evaluation during training
 (``--env_eval_freq`` > 0 with an env), held-out eval (``--eval_steps``), PEFT, reward models,
 streaming datasets, delta timestamps. Weights & Biases logging is ignored with a warning.
