@@ -174,7 +174,7 @@ def noisy_state_copy(state: Tensor, state_mask: Tensor, noise_std: float) -> Ten
 
 
 def _imitation_terms(
-    nets: RepAdaptNetworks, batch: StepBatch, z: Tensor, bc_weight: float
+    nets: RepAdaptNetworks, batch: StepBatch, z: Tensor
 ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """a = G(z) and the L_GD and BC terms on it; returns (a, loss_d, loss_g, bc, d_accuracy)."""
     agent_action = nets.generator(z) * batch.action_mask
@@ -213,7 +213,7 @@ def algorithm1_step(
     different = batch.task_ids[:, None] != batch.task_ids[None, :]
     if bool(different.any()):
         loss_e = loss_e + contrastive_loss(z, z, False, pair_mask=different, all_pairs=True)
-    _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, batch, z, bc_weight)
+    _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, batch, z)
     total = loss_e + loss_g + loss_d + bc_weight * bc
     return StepLosses(total, loss_e.detach(), loss_g.detach(), loss_d.detach(), bc.detach(), accuracy)
 
@@ -254,7 +254,7 @@ def _algorithm2_step(
         with torch.no_grad():
             z_noisy = nets.encoder(noisy_state_copy(mine.state, mine.state_mask, noise_std))
         loss_e = loss_e + contrastive_loss(z, z_noisy, True)
-    _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, mine, z, bc_weight)
+    _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, mine, z)
     total = loss_e + loss_g + loss_d + bc_weight * bc
     return StepLosses(total, loss_e.detach(), loss_g.detach(), loss_d.detach(), bc.detach(), accuracy)
 
