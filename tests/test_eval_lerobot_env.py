@@ -160,3 +160,19 @@ def test_env_config_takes_sizes_and_fps_from_the_registry():
 def test_env_config_refuses_an_unknown_task():
     with pytest.raises(ValueError, match="unknown task 'flying'"):
         RepAdaptEnvConfig(task="flying")
+
+
+def test_vector_env_reports_the_registry_success_at_the_episode_end_as_lerobot_reads_it():
+    from eval.policy_loading import load_policy
+
+    expert = load_policy("expert:pendulum")
+    vec = RepAdaptEnvConfig(task="pendulum", environment_state=False).create_envs(n_envs=1)["pendulum"][0]
+    obs, _ = vec.reset(seed=[1000], options={"lerobot_new_rollout": True})
+    for _ in range(200):
+        obs, reward, terminated, truncated, info = vec.step(expert.act(obs["agent_pos"], "pendulum"))
+        if truncated[0] or terminated[0]:
+            break
+    assert truncated[0] and info["final_info"]["is_success"][0]  # where lerobot_eval.rollout looks
+    held = vec.step(expert.act(obs["agent_pos"], "pendulum"))
+    assert held[1][0] == 0.0  # a finished sub-env replays its end with reward 0 (no new episode)
+    vec.close()
