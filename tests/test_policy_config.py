@@ -57,3 +57,9 @@ def test_tasks_round_trip_through_config_json(tmp_path):
     assert loaded.target_tasks == ["cartpole"] and loaded.source_tasks == ["pendulum"]
     assert loaded.review_prob == 0.25
     assert (loaded.max_state_dim, loaded.max_action_dim) == (4, 1)
+
+
+@pytest.mark.parametrize("field", ["bc_weight", "contrastive_weight", "adversarial_weight"])
+def test_negative_loss_weight_is_refused_naming_the_field(field):
+    with pytest.raises(ValueError, match=f"`{field}` must be >= 0, got -1"):
+        RepAdaptConfig(**{field: -1.0})

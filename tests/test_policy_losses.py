@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from policies.repadapt.algorithms import (
+    LossWeights,
     StepBatch,
     adversarial_losses,
     algorithm1_step,
@@ -218,3 +219,28 @@ def test_adaptation_step_with_no_sample_to_learn_is_zero_and_backpropagates():
     assert losses.total.item() == 0.0
     losses.total.backward()
     assert all(p.grad is not None and torch.all(p.grad == 0) for p in nets.parameters())
+
+
+def test_behaviour_cloning_only_weights_train_g_on_bc_and_never_touch_d():
+    nets = small_nets()
+    batch, is_source = two_task_batch()
+    bc_only = LossWeights(contrastive=0.0, adversarial=0.0, bc=1.0)
+    for losses in (
+        algorithm1_step(nets, batch.select(torch.arange(5)), 1.0, 1.0, bc_only),
+        algorithm2_target_step(nets, batch, is_source, 1.0, 1.0, True, bc_only),
+    ):
+        nets.zero_grad()
+        losses.total.backward()
+        assert losses.contrastive.item() == 0 and losses.discriminator.item() == 0
+        assert losses.total.item() == pytest.approx(losses.bc.item(), rel=1e-6)
+        assert all(p.grad is None or not p.grad.any() for p in nets.discriminator.parameters())
+        assert any(p.grad is not None and p.grad.any() for p in nets.generator.parameters())
+
+
+def test_loss_weights_scale_each_term():
+    nets = small_nets()
+    single = two_task_batch()[0].select(torch.arange(5))
+    torch.manual_seed(0)
+    losses = algorithm1_step(nets, single, 1.0, 0.0, LossWeights(contrastive=2.0, adversarial=0.5, bc=3.0))
+    want = 2.0 * losses.contrastive + 0.5 * (losses.generator + losses.discriminator) + 3.0 * losses.bc
+    assert losses.total.item() == pytest.approx(want.item(), rel=1e-6)

@@ -173,15 +173,38 @@ def noisy_state_copy(state: Tensor, state_mask: Tensor, noise_std: float) -> Ten
 # ---------------------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class LossWeights:
+    """Weights of the objective's terms: L = c * L_E + a * L_GD + b * BC.
+
+    The paper's objective (section 4.1.3) is c = a = 1, b = 0. Setting c = a = 0 leaves plain
+    behaviour cloning with the same networks, the simplest rival (a baseline, and the ablations
+    of the contrastive and adversarial terms). A term of weight 0 is not computed at all.
+    """
+
+    contrastive: float = 1.0
+    adversarial: float = 1.0
+    bc: float = 1.0
+
+
 def _imitation_terms(
-    nets: RepAdaptNetworks, batch: StepBatch, z: Tensor
+    nets: RepAdaptNetworks, batch: StepBatch, z: Tensor, adversarial: bool = True
 ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """a = G(z) and the L_GD and BC terms on it; returns (a, loss_d, loss_g, bc, d_accuracy)."""
     agent_action = nets.generator(z) * batch.action_mask
-    state = batch.state if nets.discriminator.use_state else None
-    loss_d, loss_g, accuracy = adversarial_losses(nets.discriminator, batch.action, agent_action, state)
+    if adversarial:
+        state = batch.state if nets.discriminator.use_state else None
+        loss_d, loss_g, accuracy = adversarial_losses(nets.discriminator, batch.action, agent_action, state)
+    else:
+        loss_d = loss_g = accuracy = torch.zeros((), device=z.device)
     bc = behaviour_cloning_loss(agent_action, batch.action, batch.action_mask)
     return agent_action, loss_d, loss_g, bc, accuracy
+
+
+def _weighted_total(
+    weights: LossWeights, loss_e: Tensor, loss_g: Tensor, loss_d: Tensor, bc: Tensor
+) -> Tensor:
+    return weights.contrastive * loss_e + weights.adversarial * (loss_g + loss_d) + weights.bc * bc
 
 
 def _zero_losses(nets: RepAdaptNetworks) -> StepLosses:
@@ -192,7 +215,11 @@ def _zero_losses(nets: RepAdaptNetworks) -> StepLosses:
 
 
 def algorithm1_step(
-    nets: RepAdaptNetworks, batch: StepBatch, noise_std: float, bc_weight: float
+    nets: RepAdaptNetworks,
+    batch: StepBatch,
+    noise_std: float,
+    bc_weight: float,
+    weights: LossWeights | None = None,
 ) -> StepLosses:
     """One iteration of Algorithm 1 (training on the source task), lines 7-10.
 
@@ -204,17 +231,21 @@ def algorithm1_step(
     A batch with several tasks is joint training (a baseline, not in the paper): besides the
     noise-copy positives, every pair of samples of different tasks is a negative pair, the second
     member under stop-gradient. Positive and negative pairs are averaged separately and summed,
-    so the B^2 negative pairs do not drown the B positive ones.
+    so the B^2 negative pairs do not drown the B positive ones. ``weights`` (default: the paper's
+    c = a = 1, with ``bc_weight`` as b) scale the terms.
     """
+    weights = weights or LossWeights(bc=bc_weight)
     z = nets.encoder(batch.state)
-    with torch.no_grad():
-        z_noisy = nets.encoder(noisy_state_copy(batch.state, batch.state_mask, noise_std))
-    loss_e = contrastive_loss(z, z_noisy, True)
-    different = batch.task_ids[:, None] != batch.task_ids[None, :]
-    if bool(different.any()):
-        loss_e = loss_e + contrastive_loss(z, z, False, pair_mask=different, all_pairs=True)
-    _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, batch, z)
-    total = loss_e + loss_g + loss_d + bc_weight * bc
+    loss_e = torch.zeros((), device=z.device)
+    if weights.contrastive:
+        with torch.no_grad():
+            z_noisy = nets.encoder(noisy_state_copy(batch.state, batch.state_mask, noise_std))
+        loss_e = contrastive_loss(z, z_noisy, True)
+        different = batch.task_ids[:, None] != batch.task_ids[None, :]
+        if bool(different.any()):
+            loss_e = loss_e + contrastive_loss(z, z, False, pair_mask=different, all_pairs=True)
+    _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, batch, z, bool(weights.adversarial))
+    total = _weighted_total(weights, loss_e, loss_g, loss_d, bc)
     return StepLosses(total, loss_e.detach(), loss_g.detach(), loss_d.detach(), bc.detach(), accuracy)
 
 
@@ -235,27 +266,29 @@ def _algorithm2_step(
     noise_std: float,
     bc_weight: float,
     positive_pairs: bool,
+    weights: LossWeights | None = None,
 ) -> StepLosses:
     """Shared body of Algorithm 2's two branches: learn the ``learned`` samples, repel the rest.
 
     z = E(s_learned); z_other = stopgrad(E(s_other)); a = G(z);
     L = L_E(z, z_other) + L_GD(â_learned, a)  (+ positives, + BC, see the callers).
     """
+    weights = weights or LossWeights(bc=bc_weight)
     if not bool(learned.any()):
         return _zero_losses(nets)
     mine, other = batch.select(learned), batch.select(~learned)
     z = nets.encoder(mine.state)
     loss_e = torch.zeros((), device=z.device)
-    if len(other) > 0:
+    if weights.contrastive and len(other) > 0:
         with torch.no_grad():
             z_other = nets.encoder(other.state)
         loss_e = loss_e + contrastive_loss(z, z_other, False, all_pairs=True)
-    if positive_pairs:
+    if weights.contrastive and positive_pairs:
         with torch.no_grad():
             z_noisy = nets.encoder(noisy_state_copy(mine.state, mine.state_mask, noise_std))
         loss_e = loss_e + contrastive_loss(z, z_noisy, True)
-    _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, mine, z)
-    total = loss_e + loss_g + loss_d + bc_weight * bc
+    _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, mine, z, bool(weights.adversarial))
+    total = _weighted_total(weights, loss_e, loss_g, loss_d, bc)
     return StepLosses(total, loss_e.detach(), loss_g.detach(), loss_d.detach(), bc.detach(), accuracy)
 
 
@@ -266,6 +299,7 @@ def algorithm2_review_step(
     noise_std: float,
     bc_weight: float,
     positive_pairs: bool,
+    weights: LossWeights | None = None,
 ) -> StepLosses:
     """Algorithm 2, review branch (lines 11-14): relearn the source task.
 
@@ -280,7 +314,7 @@ def algorithm2_review_step(
     Algorithm 2 has negatives only, under which the embedding can only repel. Plus
     ``bc_weight`` * BC as in Algorithm 1.
     """
-    return _algorithm2_step(nets, batch, is_source, noise_std, bc_weight, positive_pairs)
+    return _algorithm2_step(nets, batch, is_source, noise_std, bc_weight, positive_pairs, weights)
 
 
 def algorithm2_target_step(
@@ -290,6 +324,7 @@ def algorithm2_target_step(
     noise_std: float,
     bc_weight: float,
     positive_pairs: bool,
+    weights: LossWeights | None = None,
 ) -> StepLosses:
     """Algorithm 2, target branch (lines 16-19): learn the target task; the mirror of the review.
 
@@ -300,4 +335,4 @@ def algorithm2_target_step(
 
     Same departures as :func:`algorithm2_review_step` (noise-copy positives, BC).
     """
-    return _algorithm2_step(nets, batch, ~is_source, noise_std, bc_weight, positive_pairs)
+    return _algorithm2_step(nets, batch, ~is_source, noise_std, bc_weight, positive_pairs, weights)

@@ -55,6 +55,11 @@ class RepAdaptConfig(PreTrainedConfig):
         bc_weight: Weight of the behaviour-cloning term (masked MSE between G's and the
             expert's normalised actions), not in the paper. 0 reproduces the paper; default 1.0
             because adversarial-only training learned almost nothing offline in the probe.
+        contrastive_weight: Weight of the contrastive loss L_E (paper: 1). 0 switches it off (an
+            ablation; with ``adversarial_weight=0`` too, plain behaviour cloning with the same
+            networks, the simplest rival).
+        adversarial_weight: Weight of the adversarial loss L_GD (paper: 1). 0 switches it (and D's
+            training) off.
         source_noise_std: Standard deviation of the Gaussian noise mu that makes the positive
             copy s + mu of each normalised state (paper: N(0, 1), so 1.0).
         review_prob: lambda of Algorithm 2, the probability that an adaptation iteration
@@ -89,6 +94,8 @@ class RepAdaptConfig(PreTrainedConfig):
 
     # Objective.
     bc_weight: float = 1.0
+    contrastive_weight: float = 1.0
+    adversarial_weight: float = 1.0
     source_noise_std: float = 1.0
     review_prob: float = 0.1
     adapt_positive_pairs: bool = True
@@ -115,8 +122,9 @@ class RepAdaptConfig(PreTrainedConfig):
                 raise ValueError(f"`{key}` must be a positive integer, got {value}")
         if self.num_hidden_layers < 1:
             raise ValueError(f"`num_hidden_layers` must be at least 1, got {self.num_hidden_layers}")
-        if self.bc_weight < 0:
-            raise ValueError(f"`bc_weight` must be >= 0, got {self.bc_weight}")
+        for name in ("bc_weight", "contrastive_weight", "adversarial_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"`{name}` must be >= 0, got {getattr(self, name)}")
         if self.source_noise_std < 0:
             raise ValueError(f"`source_noise_std` must be >= 0, got {self.source_noise_std}")
         for kind in ("STATE", "ACTION"):

@@ -28,6 +28,7 @@ from safetensors.torch import load_file
 from torch import Tensor
 
 from .algorithms import (
+    LossWeights,
     StepBatch,
     algorithm1_step,
     algorithm2_branch,
@@ -267,8 +268,9 @@ class RepAdaptPolicy(PreTrainedPolicy):
         cfg = self.config
         step_batch = self._step_batch(batch)
         logs: dict[str, float] = {}
+        weights = LossWeights(cfg.contrastive_weight, cfg.adversarial_weight, cfg.bc_weight)
         if not cfg.target_tasks:
-            losses = algorithm1_step(self.model, step_batch, cfg.source_noise_std, cfg.bc_weight)
+            losses = algorithm1_step(self.model, step_batch, cfg.source_noise_std, cfg.bc_weight, weights)
         else:
             review = algorithm2_branch(cfg.review_prob)
             step = algorithm2_review_step if review else algorithm2_target_step
@@ -279,6 +281,7 @@ class RepAdaptPolicy(PreTrainedPolicy):
                 cfg.source_noise_std,
                 cfg.bc_weight,
                 cfg.adapt_positive_pairs,
+                weights,
             )
             logs["branch"] = float(review)
         logs.update(
