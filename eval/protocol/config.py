@@ -29,6 +29,7 @@ class ExperimentConfig:
         ppo_steps: environment steps of each PPO stage (source, then target).
         rerun_episodes: evaluation episodes of each final policy logged to Rerun.
         eval_batch_size: parallel simulators per evaluation.
+        jobs: seeds run at the same time, each in its own process (this machine has 2 cores).
     """
 
     pair: str = "pendulum-cartpole"
@@ -61,6 +62,7 @@ class ExperimentConfig:
     ppo_steps: int = 50_000
     rerun_episodes: int = 2
     eval_batch_size: int = 10
+    jobs: int = 2
 
     def __post_init__(self) -> None:
         self.source_task, self.target_task = resolve_pair(self.pair)

@@ -318,11 +318,16 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = True) -> dict[str, An
     start = time.perf_counter()
     with output_lock(out):
         store = StageStore(out)
-        per_seed = {}
+        per_seed: dict[str, Any] = {}
+        jobs = min(cfg.jobs, len(cfg.seeds))
         with tqdm(total=len(cfg.seeds), desc="experiment", unit="seed", disable=not progress) as bar:
-            for seed in cfg.seeds:
-                per_seed[str(seed)] = SeedRun(cfg, seed, store, bar).run()
-                bar.update(1)
+            if jobs <= 1:
+                for seed in cfg.seeds:
+                    per_seed[str(seed)] = SeedRun(cfg, seed, store, bar).run()
+                    bar.update(1)
+            else:
+                per_seed = _run_seeds_in_parallel(cfg, jobs, bar)
+        ran = store.ran + _ran_by_workers(per_seed)
         results = {
             "config": {k: v for k, v in vars(cfg).items()},
             "pair": cfg.pair_name,
@@ -330,8 +335,8 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = True) -> dict[str, An
             "stage_wall_s": {name: store.wall_s(name) for name in sorted(_all_stages(store))},
             "this_run": {
                 "wall_s": time.perf_counter() - start,
-                "stages_run": store.ran,
-                "stages_skipped": len(store.skipped),
+                "stages_run": ran,
+                "stages_skipped": len(_all_stages(store)) - len(ran),
             },
         }
         from eval.metrics import versions
@@ -340,6 +345,39 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = True) -> dict[str, An
         write_json_atomic(out / "results.json", results)
         write_outputs(results, out)
     return results
+
+
+def _seed_worker(cfg: ExperimentConfig, seed: int) -> dict[str, Any]:
+    """One seed in a worker process (its own single-threaded torch, its own stage records)."""
+    import datasets
+
+    datasets.disable_progress_bars()
+    logging.getLogger("lerobot").setLevel(logging.ERROR)
+    store = StageStore(Path(cfg.output_dir))
+    with tqdm(total=1, disable=True) as bar:
+        result = SeedRun(cfg, seed, store, bar).run()
+    result["stages_run"] = store.ran
+    return result
+
+
+def _run_seeds_in_parallel(cfg: ExperimentConfig, jobs: int, bar: tqdm) -> dict[str, Any]:
+    """Seeds are independent: run them ``jobs`` at a time in spawned processes."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    results: dict[str, Any] = {}
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(_seed_worker, cfg, seed): seed for seed in cfg.seeds}
+        for future in as_completed(futures):
+            seed = futures[future]
+            results[str(seed)] = future.result()
+            bar.set_description(f"seed{seed} done")
+            bar.update(1)
+    return {str(seed): results[str(seed)] for seed in cfg.seeds}
+
+
+def _ran_by_workers(per_seed: dict[str, Any]) -> list[str]:
+    return [name for result in per_seed.values() for name in result.pop("stages_run", [])]
 
 
 def _all_stages(store: StageStore) -> list[str]:
