@@ -19,7 +19,9 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
         cfg = draccus.parse(config_class=ExperimentConfig, args=argv, prog="repadapt-experiment")
-    except ValueError as err:
+    except Exception as err:  # draccus wraps the config's own ValueError: report the root cause
+        while err.__cause__ is not None:
+            err = err.__cause__
         print(f"repadapt-experiment: error: {err}", file=sys.stderr)
         return 2
     import datasets

@@ -1,0 +1,123 @@
+"""repadapt-experiment end to end on tiny sizes: outputs, resuming, the output lock, bad flags."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from eval.protocol.cli import main
+from eval.protocol.config import ExperimentConfig
+from eval.protocol.lock import output_lock
+from eval.protocol.runner import run_experiment
+
+TINY = dict(
+    pair="pendulum-cartpole",
+    seeds=[0],
+    source_episodes=2,
+    target_episodes=2,
+    eval_episodes=4,
+    source_steps=40,
+    adapt_steps=40,
+    batch_size=64,
+    curve_every=20,
+    curve_episodes=2,
+    methods=["repadapt", "repadapt_finetune", "bc_review", "expert"],
+    rerun_episodes=1,
+    eval_batch_size=2,
+    jobs=1,
+)
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    out = tmp_path_factory.mktemp("experiment")
+    results = run_experiment(ExperimentConfig(output_dir=str(out), **TINY), progress=False)
+    return out, results
+
+
+def test_experiment_writes_results_report_plots_and_recordings(finished):
+    out, results = finished
+    saved = json.loads((out / "results.json").read_text())
+    seed = saved["seeds"]["0"]
+    assert set(seed["methods"]) == {"repadapt", "repadapt_finetune", "bc_review", "expert"}
+    agent = seed["methods"]["repadapt"]
+    assert agent["source_before"]["num_episodes"] == 4 and agent["target_after"]["task"] == "cartpole"
+    assert "deterioration_points" in agent and agent["adapt"]["review_prob"] == 0.1
+    assert seed["methods"]["repadapt_finetune"]["adapt"]["review_prob"] == 0.0
+    assert [row["step"] for row in agent["curve"]] == [0, 20, 40]
+    assert 0 <= agent["embedding"]["linear_probe_accuracy"] <= 1
+    assert saved["summary"]["expert"]["target_success_after"]["mean"] == 100.0
+    report = (out / "report.md").read_text()
+    for heading in ("Table 3", "Table 4", "Table 5", "Table 6", "Figure 3", "Figure 7"):
+        assert heading in report
+    assert "| Expert | 100.0 ± 0.0 |" in report
+    assert (out / "figure3_adaptation.png").stat().st_size > 1000
+    assert (out / "figure7_tsne.png").stat().st_size > 1000
+    assert agent["target_after"]["rerun"] and os.path.exists(agent["target_after"]["rerun"])
+
+
+def test_demonstration_and_evaluation_seeds_never_overlap(finished):
+    out, _ = finished
+    from policies.repadapt.task_spec import read_task_specs
+
+    saved = json.loads((out / "results.json").read_text())
+    data = saved["seeds"]["0"]["data"]
+    demo = {
+        s
+        for root in (data["source_root"], data["target_root"])
+        for spec in read_task_specs(root).values()
+        for s in spec.seeds
+    }
+    metrics = json.loads((out / "work/seed0/eval/repadapt/cartpole/metrics.json").read_text())
+    assert demo.isdisjoint(e["seed"] for e in metrics["episodes"])
+
+
+def test_same_command_again_resumes_without_redoing_anything(finished):
+    out, _ = finished
+    again = run_experiment(ExperimentConfig(output_dir=str(out), **TINY), progress=False)
+    assert again["this_run"]["stages_run"] == []
+    assert again["this_run"]["stages_skipped"] > 10
+
+
+def test_a_second_run_on_the_same_output_is_refused_naming_the_first(tmp_path):
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (tmp_path / ".lock").write_text(
+            json.dumps({"pid": holder.pid, "host": os.uname().nodename, "started": 0})
+        )
+        with pytest.raises(RuntimeError, match=rf"in use by another repadapt-experiment \(pid {holder.pid}"):
+            with output_lock(tmp_path):
+                pass
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_lock_left_by_a_killed_run_is_taken_over(tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (tmp_path / ".lock").write_text(json.dumps({"pid": dead.pid, "host": os.uname().nodename, "started": 0}))
+    with output_lock(tmp_path):
+        assert json.loads((tmp_path / ".lock").read_text())["pid"] == os.getpid()
+    assert not (tmp_path / ".lock").exists()
+
+
+@pytest.mark.parametrize(
+    "flag, message",
+    [
+        ("--pair=pendulum-hammer", "--pair='pendulum-hammer': choose pendulum-cartpole, window, door-hammer"),
+        ("--pair=pendulum:pendulum", "source and target must differ"),
+        ("--review_prob=1.5", "--review_prob must lie in [0, 1], got 1.5"),
+        ("--methods=[magic]", "--methods: unknown ['magic']"),
+        ("--eval_episodes=0", "--eval_episodes must be >= 1"),
+        ("--preset=fast", "--preset must be one of default, paper"),
+    ],
+)
+def test_bad_flags_give_one_line_errors(flag, message, tmp_path, capsys):
+    assert main([flag, f"--output_dir={tmp_path / 'x'}"]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
