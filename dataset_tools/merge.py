@@ -70,11 +70,14 @@ def merge_datasets(
     overwrite: bool = False,
     progress: bool = True,
     environment_state: bool = False,
+    min_action_dim: int = 1,
 ) -> Path:
     """Write one dataset holding every episode of the inputs, padded to the largest sizes.
 
     ``environment_state`` also stores the padded state as ``observation.environment_state``, which
-    LeRobot's ACT needs when there is no image.
+    LeRobot's ACT needs when there is no image. ``min_action_dim`` pads actions to at least that
+    many dimensions: LeRobot 0.6.1 stores a (1,)-shaped feature as a scalar, and ACT's action
+    chunks of such a feature come out (B, T) instead of (B, T, 1) and break its loss.
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -85,7 +88,7 @@ def merge_datasets(
     inputs = [load_frames(r, p) for r, p in zip(repo_ids, roots, strict=True)]
     specs = _union_specs([(str(p), read_task_specs(p)) for p in roots])
     state_dim = max(s.state_dim for s in specs.values())
-    action_dim = max(s.action_dim for s in specs.values())
+    action_dim = max(min_action_dim, *(s.action_dim for s in specs.values()))
     fps = {f.fps for f in inputs}
     if len(fps) > 1:
         # Each task keeps its own timing in the registry; the merged dataset's fps is nominal.

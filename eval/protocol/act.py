@@ -72,6 +72,7 @@ def run_act(run, method, data: dict[str, Any]) -> dict[str, Any]:
             root,
             progress=False,
             environment_state=True,
+            min_action_dim=2,
         )
         return {"root": str(root)}
 
