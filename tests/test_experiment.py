@@ -121,3 +121,10 @@ def test_bad_flags_give_one_line_errors(flag, message, tmp_path, capsys):
     assert main([flag, f"--output_dir={tmp_path / 'x'}"]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_resuming_with_other_settings_is_refused_naming_them(finished):
+    out, _ = finished
+    changed = {**TINY, "adapt_steps": 41}
+    with pytest.raises(ValueError, match=r"other settings \(--adapt_steps: 40 there, 41 now\)"):
+        run_experiment(ExperimentConfig(output_dir=str(out), **changed), progress=False)

@@ -29,7 +29,8 @@ class ExperimentConfig:
         ppo_steps: environment steps of each PPO stage (source, then target).
         rerun_episodes: evaluation episodes of each final policy logged to Rerun.
         eval_batch_size: parallel simulators per evaluation.
-        jobs: seeds run at the same time, each in its own process (this machine has 2 cores).
+        jobs: seeds run at the same time, each in its own single-threaded process (3 processes kept
+            this machine's 2 cores busy while one of them waited on I/O or start-up).
     """
 
     pair: str = "pendulum-cartpole"
@@ -58,11 +59,11 @@ class ExperimentConfig:
         ]
     )
     expert_noise: float = 0.1
-    act_steps: int = 400
-    ppo_steps: int = 50_000
+    act_steps: int = 200
+    ppo_steps: int = 20_000
     rerun_episodes: int = 2
     eval_batch_size: int = 10
-    jobs: int = 2
+    jobs: int = 3
 
     def __post_init__(self) -> None:
         self.source_task, self.target_task = resolve_pair(self.pair)

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from eval.protocol.ppo import load_ppo, padded_sizes, train_ppo
+from eval.protocol.training import torch_threads
 
 
 def run_ppo(run, method) -> dict[str, Any]:
@@ -16,7 +17,8 @@ def run_ppo(run, method) -> dict[str, Any]:
         import time
 
         start = time.perf_counter()
-        train_ppo(run.source, pair, cfg.ppo_steps, run.seed, work / "ppo_source.zip")
+        with torch_threads(1):
+            train_ppo(run.source, pair, cfg.ppo_steps, run.seed, work / "ppo_source.zip")
         return {
             "model": str(work / "ppo_source.zip"),
             "train_s": time.perf_counter() - start,
@@ -27,7 +29,10 @@ def run_ppo(run, method) -> dict[str, Any]:
         import time
 
         start = time.perf_counter()
-        train_ppo(run.target, pair, cfg.ppo_steps, run.seed, work / "ppo_target.zip", init=Path(src["model"]))
+        with torch_threads(1):
+            train_ppo(
+                run.target, pair, cfg.ppo_steps, run.seed, work / "ppo_target.zip", init=Path(src["model"])
+            )
         return {
             "model": str(work / "ppo_target.zip"),
             "train_s": time.perf_counter() - start,

@@ -9,6 +9,7 @@ evaluation seeds at ``1000000 + k * 10000`` (and the evaluator refuses demonstra
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from pathlib import Path
@@ -317,6 +318,7 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = True) -> dict[str, An
     out = Path(cfg.output_dir)
     start = time.perf_counter()
     with output_lock(out):
+        check_same_settings(cfg, out)
         store = StageStore(out)
         per_seed: dict[str, Any] = {}
         jobs = min(cfg.jobs, len(cfg.seeds))
@@ -345,6 +347,29 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = True) -> dict[str, An
         write_json_atomic(out / "results.json", results)
         write_outputs(results, out)
     return results
+
+
+# Settings that do not change any stage's result: a rerun may change them freely.
+RESUME_NEUTRAL = {"output_dir", "seeds", "methods", "jobs"}
+
+
+def check_same_settings(cfg: ExperimentConfig, out: Path) -> None:
+    """Refuse to resume an output directory made with other settings (its stages would not match)."""
+    from eval.protocol.stages import write_json_atomic
+
+    path = out / "settings.json"
+    mine = {k: v for k, v in vars(cfg).items() if k not in RESUME_NEUTRAL}
+    if path.is_file():
+        theirs = json.loads(path.read_text())
+        changed = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
+        if changed:
+            diff = ", ".join(f"--{k}: {a!r} there, {b!r} now" for k, (a, b) in sorted(changed.items()))
+            raise ValueError(
+                f"--output_dir={out} holds an experiment with other settings ({diff}); "
+                "resume it with the same flags or use another --output_dir"
+            )
+    else:
+        write_json_atomic(path, mine)
 
 
 def _seed_worker(cfg: ExperimentConfig, seed: int) -> dict[str, Any]:

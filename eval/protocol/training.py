@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import subprocess
 import sys
 import time
@@ -62,7 +63,10 @@ def lerobot_train(flags: list[str], log_file: Path) -> tuple[Path, float]:
     exe = Path(sys.executable).parent / "lerobot-train"
     start = time.perf_counter()
     with log_file.open("w") as log:
-        result = subprocess.run([str(exe), *COMMON_FLAGS, *flags], stdout=log, stderr=subprocess.STDOUT)
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # see torch_threads
+        result = subprocess.run(
+            [str(exe), *COMMON_FLAGS, *flags], stdout=log, stderr=subprocess.STDOUT, env=env
+        )
     if result.returncode != 0:
         raise RuntimeError(f"lerobot-train failed (exit {result.returncode}); see {log_file}")
     output_dir = next(f.split("=", 1)[1] for f in flags if f.startswith("--output_dir="))
