@@ -282,3 +282,25 @@ def test_policy_keeps_adapting_to_a_third_task(datasets, tmp_path):
     third.save_pretrained(tmp_path / "third")
     again = adapt_from(tmp_path / "third", datasets["three"])
     assert again.config.target_tasks == ["reacher"]
+
+
+def test_first_task_normalisation_keeps_the_source_and_scales_later_tasks_by_it(datasets, tmp_path):
+    source = new_policy(datasets["pendulum"], state_normalization="first_task")
+    source.save_pretrained(tmp_path / "source")
+    adapted = adapt_from(tmp_path / "source", datasets["merged"])
+    assert adapted.config.state_normalization == "first_task"
+    want = source.select_action({"observation.state": pendulum_states(), "task": ["pendulum"] * 16})
+    got = adapted.select_action({"observation.state": pendulum_states(), "task": ["pendulum"] * 16})
+    torch.testing.assert_close(got, want, **SAME_UP_TO_ROUNDING)
+    pendulum, cartpole = adapted.config.tasks
+    ids = adapted.task_ids(["cartpole"], 1, 4)
+    state = torch.tensor([[1.0, 2.0, 3.0, 4.0]])
+    normalised, _ = adapted.normalize_state(state, ids)
+    mean = torch.tensor(pendulum.state_mean + cartpole.state_mean[3:])
+    std = torch.tensor(pendulum.state_std + cartpole.state_std[3:])
+    torch.testing.assert_close(normalised[0], (state[0] - mean) / std)
+
+
+def test_unknown_state_normalisation_is_refused_naming_the_choices():
+    with pytest.raises(ValueError, match=r"`state_normalization` must be one of \('per_task', 'first_task'\)"):
+        RepAdaptConfig(state_normalization="global")

@@ -111,11 +111,14 @@ class WebSocket:
             if b0 & 0x80:
                 return b"".join(parts).decode()
 
-    def call(self, method: str, **params) -> dict:
-        """One CDP command; events in between are dropped."""
+    def call(self, method: str, timeout: float = 45.0, **params) -> dict:
+        """One CDP command; events in between are dropped. Gives up after ``timeout`` seconds."""
         self.last_id += 1
         self._send(1, json.dumps({"id": self.last_id, "method": method, "params": params}).encode())
+        deadline = time.monotonic() + timeout
         while True:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"chromium did not answer {method} within {timeout:.0f} s")
             msg = json.loads(self.receive())
             if msg.get("id") == self.last_id:
                 if "error" in msg:

@@ -12,6 +12,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from .task_spec import TaskSpec
 
 DISCRIMINATOR_INPUTS = ("action", "state_action")
+STATE_NORMALIZATIONS = ("per_task", "first_task")
 
 
 @PreTrainedConfig.register_subclass("repadapt")
@@ -65,6 +66,12 @@ class RepAdaptConfig(PreTrainedConfig):
         review_prob: lambda of Algorithm 2, the probability that an adaptation iteration
             reviews the known tasks instead of learning the target (paper: 0.1). 0 is plain
             fine-tuning. Must lie in [0, 1].
+        state_normalization: How states are standardised before E. "per_task": each task by its
+            own statistics (every task's states then look alike, centred at 0 with unit spread, and
+            E has to tell them apart from small differences). "first_task": every task by the
+            statistics of the first task the policy learned, on the dimensions it has (its own for
+            the rest), so tasks keep their different ranges; the source is still seen exactly as
+            before adaptation. Actions are always per task.
         adapt_positive_pairs: Keep the noise-copy positive pairs of Algorithm 1 in L_E during
             adaptation (a departure: the paper's Algorithm 2 has negative pairs only, under
             which the embedding can only repel).
@@ -99,6 +106,7 @@ class RepAdaptConfig(PreTrainedConfig):
     source_noise_std: float = 1.0
     review_prob: float = 0.1
     adapt_positive_pairs: bool = True
+    state_normalization: str = "per_task"
 
     # Training preset.
     optimizer_lr: float = 1e-4
@@ -112,6 +120,11 @@ class RepAdaptConfig(PreTrainedConfig):
             raise ValueError(f"`n_obs_steps` must be 1 for repadapt, got {self.n_obs_steps}")
         if not 0.0 <= self.review_prob <= 1.0:
             raise ValueError(f"`review_prob` must lie in [0, 1], got {self.review_prob}")
+        if self.state_normalization not in STATE_NORMALIZATIONS:
+            raise ValueError(
+                f"`state_normalization` must be one of {STATE_NORMALIZATIONS}, "
+                f"got {self.state_normalization!r}"
+            )
         if self.discriminator_input not in DISCRIMINATOR_INPUTS:
             raise ValueError(
                 f"`discriminator_input` must be one of {DISCRIMINATOR_INPUTS}, "

@@ -176,6 +176,10 @@ class RepAdaptPolicy(PreTrainedPolicy):
         for key in ("state_std", "action_std"):
             std = tables[key]
             tables[key] = torch.where(std < MIN_STD, torch.ones_like(std), std)
+        if cfg.state_normalization == "first_task" and n_tasks > 1:
+            first = cfg.tasks[0].state_dim  # every task by the first task's statistics where it has them
+            tables["state_mean"][1:, :first] = tables["state_mean"][0, :first]
+            tables["state_std"][1:, :first] = tables["state_std"][0, :first]
         tables["is_source"] = torch.tensor([t.name not in cfg.target_tasks for t in cfg.tasks])
         tables["state_dims"] = torch.tensor([t.state_dim for t in cfg.tasks])
         tables["action_dims"] = torch.tensor([t.action_dim for t in cfg.tasks])
