@@ -302,5 +302,6 @@ def test_first_task_normalisation_keeps_the_source_and_scales_later_tasks_by_it(
 
 
 def test_unknown_state_normalisation_is_refused_naming_the_choices():
-    with pytest.raises(ValueError, match=r"`state_normalization` must be one of \('per_task', 'first_task'\)"):
+    match = r"`state_normalization` must be one of \('per_task', 'first_task'\)"
+    with pytest.raises(ValueError, match=match):
         RepAdaptConfig(state_normalization="global")
