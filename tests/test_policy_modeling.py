@@ -151,7 +151,7 @@ def features(state_dim: int, action_dim: int) -> dict:
 
 
 def test_each_sample_is_normalised_with_its_own_tasks_statistics_and_padded(datasets):
-    policy = new_policy(datasets["merged"])
+    policy = new_policy(datasets["merged"], state_normalization="per_task")
     specs = {t.name: t for t in policy.config.tasks}
     state = torch.tensor([[1.0, 2.0, 3.0, 0.0], [1.0, 2.0, 3.0, 4.0]])
     ids = policy.task_ids(["pendulum", "cartpole"], 2, 4)

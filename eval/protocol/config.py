@@ -42,9 +42,9 @@ class ExperimentConfig:
     target_episodes: int = 15
     eval_episodes: int = 100
     source_steps: int = 3000
-    adapt_steps: int = 3000
+    adapt_steps: int = 9000
     batch_size: int = 256
-    curve_every: int = 500
+    curve_every: int = 1500
     curve_episodes: int = 10
     methods: list[str] = field(
         default_factory=lambda: [

@@ -71,7 +71,9 @@ class RepAdaptConfig(PreTrainedConfig):
             E has to tell them apart from small differences). "first_task": every task by the
             statistics of the first task the policy learned, on the dimensions it has (its own for
             the rest), so tasks keep their different ranges; the source is still seen exactly as
-            before adaptation. Actions are always per task.
+            before adaptation. Actions are always per task. Default "first_task", measured: on
+            Pendulum -> CartPole (lambda 0.1, 9000 adaptation steps) it kept the source at 100%
+            where "per_task" lost all of it (benchmarks/RESULTS.md, review sweep).
         adapt_positive_pairs: Keep the noise-copy positive pairs of Algorithm 1 in L_E during
             adaptation (a departure: the paper's Algorithm 2 has negative pairs only, under
             which the embedding can only repel).
@@ -106,7 +108,7 @@ class RepAdaptConfig(PreTrainedConfig):
     source_noise_std: float = 1.0
     review_prob: float = 0.1
     adapt_positive_pairs: bool = True
-    state_normalization: str = "per_task"
+    state_normalization: str = "first_task"
 
     # Training preset.
     optimizer_lr: float = 1e-4
