@@ -31,17 +31,6 @@ COMMON = [
     "--log_freq=1000000",
     "--save_checkpoint=false",
 ]
-ACT = [
-    "--policy.type=act",
-    "--policy.dim_model=64",
-    "--policy.n_heads=2",
-    "--policy.dim_feedforward=256",
-    "--policy.n_encoder_layers=1",
-    "--policy.n_decoder_layers=1",
-    "--policy.use_vae=false",
-    "--policy.chunk_size=10",
-    "--policy.n_action_steps=1",
-]
 
 
 def run(cmd: list[str], out: Path) -> tuple[float, float]:
@@ -70,6 +59,7 @@ def main() -> None:
     args = parser.parse_args()
     from dataset_tools.merge import merge_datasets
     from dataset_tools.record import record_dataset
+    from eval.protocol.act import SMALL_ACT
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -101,7 +91,7 @@ def main() -> None:
             ],
             "lerobot-train, small ACT": [
                 str(BIN / "lerobot-train"),
-                *ACT,
+                *SMALL_ACT,
                 "--dataset.repo_id=local/pe",
                 f"--dataset.root={env_state}",
                 f"--dataset.episodes={list(range(args.episodes))}",

@@ -10,15 +10,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+from dataset_tools.atomic import pid_alive
 
 
 @contextlib.contextmanager
@@ -36,7 +28,7 @@ def output_lock(output_dir: Path) -> Iterator[None]:
             except (OSError, json.JSONDecodeError):
                 holder = {}
             pid = holder.get("pid")
-            if isinstance(pid, int) and holder.get("host") == me["host"] and not _alive(pid):
+            if isinstance(pid, int) and holder.get("host") == me["host"] and not pid_alive(pid):
                 path.unlink(missing_ok=True)  # left by a killed run
                 continue
             if not holder:
