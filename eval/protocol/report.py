@@ -191,6 +191,14 @@ def write_report(results: dict[str, Any], out: Path, plots: dict[str, str]) -> P
     lines += ["", "## Time of each stage", "", "| stage kind | total wall s (all seeds) |", "| --- | --- |"]
     lines += [f"| {k} | {v:.1f} |" for k, v in sorted(by_kind.items())]
     lines += [f"| **all stages** | {sum(by_kind.values()):.1f} |", ""]
+    run = results.get("this_run", {})
+    lines += [
+        f"Stage times add up the seeds, which ran {cfg.get('jobs', 1)} at a time in parallel processes. "
+        f"The command's own wall time: {run.get('wall_s', float('nan')):.0f} s "
+        f"({len(run.get('stages_run', []))} stages run, "
+        f"{run.get('stages_skipped', 0)} resumed from earlier runs).",
+        "",
+    ]
     ppo_budget = cfg.get("ppo_steps")
     if "ppo_finetune" in methods:
         lines += [
