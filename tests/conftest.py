@@ -31,3 +31,12 @@ def recorded(tmp_path_factory):
         return cache[key]
 
     return get
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Small networks on a shared 2-core machine: one thread is faster and far steadier under load."""
+    from eval.protocol.training import torch_threads
+
+    with torch_threads(1):
+        yield

@@ -34,13 +34,7 @@ COMMON = [
 LEROBOT_TRAIN_BUDGET_S = 90  # both lerobot-train stages together
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Small networks on a shared 2-core machine: one thread is faster and far steadier under load."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

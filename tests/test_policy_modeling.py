@@ -17,14 +17,7 @@ from policies.repadapt.modeling_repadapt import RepAdaptPolicy
 from policies.repadapt.networks import RepAdaptNetworks, pad_state_dict_to
 from policies.repadapt.task_spec import TaskSpec
 
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Small networks on a shared 2-core machine: one thread is faster and far steadier under load."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
