@@ -150,11 +150,27 @@ def test_each_sample_is_normalised_with_its_own_tasks_statistics_and_padded(data
     ids = policy.task_ids(["pendulum", "cartpole"], 2, 4)
     norm, mask = policy.normalize_state(state, ids)
     p, c = specs["pendulum"], specs["cartpole"]
+    clip = policy.config.state_clip
     want_p = (torch.tensor([1.0, 2.0, 3.0]) - torch.tensor(p.state_mean)) / torch.tensor(p.state_std)
     want_c = (torch.tensor([1.0, 2.0, 3.0, 4.0]) - torch.tensor(c.state_mean)) / torch.tensor(c.state_std)
+    want_p, want_c = want_p.clamp(-clip, clip), want_c.clamp(-clip, clip)
     torch.testing.assert_close(norm[0, :3], want_p)
     assert norm[0, 3] == 0 and mask[0].tolist() == [1, 1, 1, 0]
     torch.testing.assert_close(norm[1], want_c)
+
+
+def test_a_nearly_constant_feature_is_divided_by_the_floor_and_far_states_are_clipped(datasets):
+    policy = new_policy(datasets["pendulum"], state_std_floor=0.5, state_clip=3.0)
+    spec = policy.config.tasks[0]
+    ids = policy.task_ids("pendulum", 1, 3)
+    torch.testing.assert_close(
+        policy.state_std[0, :3], torch.tensor(spec.state_std).clamp(min=0.5), check_dtype=False
+    )
+    far = torch.tensor([spec.state_mean]) + 100.0
+    norm, _ = policy.normalize_state(far, ids)
+    assert norm.tolist() == [[3.0, 3.0, 3.0]]
+    with pytest.raises(ValueError, match="state_clip"):
+        new_policy(datasets["pendulum"], state_clip=0.0)
 
 
 def test_select_action_unnormalises_and_cuts_to_the_tasks_action_dim(datasets):
@@ -287,10 +303,10 @@ def test_first_task_normalisation_keeps_the_source_and_scales_later_tasks_by_it(
     torch.testing.assert_close(got, want, **SAME_UP_TO_ROUNDING)
     pendulum, cartpole = adapted.config.tasks
     ids = adapted.task_ids(["cartpole"], 1, 4)
-    state = torch.tensor([[1.0, 2.0, 3.0, 4.0]])
-    normalised, _ = adapted.normalize_state(state, ids)
     mean = torch.tensor(pendulum.state_mean + cartpole.state_mean[3:])
     std = torch.tensor(pendulum.state_std + cartpole.state_std[3:])
+    state = (mean + 0.5 * std)[None]
+    normalised, _ = adapted.normalize_state(state, ids)
     torch.testing.assert_close(normalised[0], (state[0] - mean) / std)
 
 

@@ -74,6 +74,12 @@ class RepAdaptConfig(PreTrainedConfig):
             before adaptation. Actions are always per task. Default "first_task", measured: on
             Pendulum -> CartPole (lambda 0.1, 9000 adaptation steps) it kept the source at 100%
             where "per_task" lost all of it (benchmarks/RESULTS.md, review sweep).
+        state_std_floor: The smallest standard deviation a state feature is divided by (in the
+            state's own units). A feature that barely moves in the demonstrations (Meta-World's
+            window height, std ~3e-6) would otherwise turn a small offset in a later task (4 cm in
+            WindowClose) into 10^4 standard deviations. Below 1e-6 a feature is only centred.
+        state_clip: Normalised states are clipped to [-state_clip, state_clip] (SB3's
+            VecNormalize default, 10), so a state far outside the data cannot swamp E.
         adapt_positive_pairs: Keep the noise-copy positive pairs of Algorithm 1 in L_E during
             adaptation (a departure: the paper's Algorithm 2 has negative pairs only, under
             which the embedding can only repel).
@@ -109,6 +115,8 @@ class RepAdaptConfig(PreTrainedConfig):
     review_prob: float = 0.1
     adapt_positive_pairs: bool = True
     state_normalization: str = "first_task"
+    state_std_floor: float = 1e-2
+    state_clip: float = 10.0
 
     # Training preset.
     optimizer_lr: float = 1e-4
@@ -131,6 +139,11 @@ class RepAdaptConfig(PreTrainedConfig):
             raise ValueError(
                 f"`discriminator_input` must be one of {DISCRIMINATOR_INPUTS}, "
                 f"got {self.discriminator_input!r}"
+            )
+        if self.state_std_floor < 0 or self.state_clip <= 0:
+            raise ValueError(
+                f"`state_std_floor` must be >= 0 and `state_clip` > 0, got {self.state_std_floor} "
+                f"and {self.state_clip}"
             )
         for key, value in (("embedding_dim", self.embedding_dim), ("hidden_dim", self.hidden_dim)):
             if value < 1:

@@ -176,6 +176,7 @@ class RepAdaptPolicy(PreTrainedPolicy):
         for key in ("state_std", "action_std"):
             std = tables[key]
             tables[key] = torch.where(std < MIN_STD, torch.ones_like(std), std)
+        tables["state_std"] = tables["state_std"].clamp(min=cfg.state_std_floor)
         if cfg.state_normalization == "first_task" and n_tasks > 1:
             first = cfg.tasks[0].state_dim  # every task by the first task's statistics where it has them
             tables["state_mean"][1:, :first] = tables["state_mean"][0, :first]
@@ -226,7 +227,8 @@ class RepAdaptPolicy(PreTrainedPolicy):
             raise ValueError(f"the batch's states have {state.shape[-1]} dims, its tasks need {need}")
         mask = self.state_mask[ids]
         state = _fit_width(state, self.config.max_state_dim)
-        return (state - self.state_mean[ids]) / self.state_std[ids] * mask, mask
+        clip = self.config.state_clip
+        return ((state - self.state_mean[ids]) / self.state_std[ids]).clamp(-clip, clip) * mask, mask
 
     def normalize_action(self, action: Tensor, ids: Tensor) -> tuple[Tensor, Tensor]:
         """Raw (B, >=A_task) expert actions -> normalised actions padded to the policy's width, and masks."""
