@@ -16,6 +16,18 @@ preprocessor would give this policy (its normalisation is IDENTITY), so the prep
 built and saved with the checkpoint but not run per step. Adam runs PyTorch's fused kernel
 (the same update as lerobot-train's, computed in fewer operations).
 
+Faults (issue 7): a checkpoint is written beside its final place and moved in, and ``last`` is
+swapped in one rename (:mod:`.checkpointing`), so a run killed at any moment (SIGKILL included)
+leaves ``last`` on a complete checkpoint; ``--resume=true
+--config_path=OUT/checkpoints/last/pretrained_model/train_config.json`` continues from it and,
+with a fixed seed, ends with exactly the weights of an uninterrupted run (bit for bit on CPU: the
+sampler is deterministic in (seed, step), and the global RNG behind Algorithm 1's noise and
+Algorithm 2's review draws is saved in and restored from ``training_state``). A run killed
+before its first checkpoint leaves nothing to resume; started again without ``--resume`` it
+starts over. A NaN or infinite loss stops training before that step's update with a message
+naming the step, and checkpoints are never written with non-finite weights, so the last good
+checkpoint stays ``last``.
+
 Threads: on a shared machine run it (and lerobot-train, when comparing) with
 ``OMP_NUM_THREADS=1``; with more threads than free cores, PyTorch's thread pool stalls and a
 step of this small policy can take 20x longer.
@@ -27,6 +39,7 @@ streaming datasets, delta timestamps. Weights & Biases logging is ignored with a
 
 import logging
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,7 +51,6 @@ from lerobot.common.train_utils import (
     load_training_state,
     save_checkpoint,
     should_save_checkpoint,
-    update_last_checkpoint,
 )
 from lerobot.configs import parser
 from lerobot.configs.train import TrainPipelineConfig
@@ -50,6 +62,13 @@ from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot.utils.random_utils import set_seed
 from lerobot.utils.utils import init_logging
 
+from .checkpointing import (
+    NonFiniteLossError,
+    check_finite_loss,
+    check_finite_weights,
+    holds_no_checkpoint,
+    write_checkpoint_atomically,
+)
 from .configuration_repadapt import RepAdaptConfig
 
 logger = logging.getLogger(__name__)
@@ -187,8 +206,25 @@ def use_fused_adam(optimizer: torch.optim.Optimizer) -> None:
             group["fused"], group["foreach"] = True, False
 
 
+def _forget_run_killed_before_its_first_checkpoint(cfg: TrainPipelineConfig) -> None:
+    """A fresh start on the output dir of a run killed before its first checkpoint was complete.
+
+    That run left only ``checkpoints/.NNNNNN.partial-PID`` (there is nothing to resume); without
+    this, LeRobot's check refuses the existing ``--output_dir``. Only such left-overs of dead
+    processes and the then empty directories are removed.
+    """
+    out = Path(cfg.output_dir) if cfg.output_dir else None
+    if cfg.resume or out is None or not out.is_dir() or not holds_no_checkpoint(out):
+        return
+    if (out / "checkpoints").exists():
+        (out / "checkpoints").rmdir()
+    out.rmdir()
+    logger.info(f"repadapt-train: {out} held only the left-overs of a run killed before its first checkpoint")
+
+
 def train(cfg: TrainPipelineConfig) -> Path:
     """Train a repadapt policy as configured; return the last checkpoint's pretrained_model dir."""
+    _forget_run_killed_before_its_first_checkpoint(cfg)
     cfg.validate()
     _check_supported(cfg)
     if cfg.seed is not None:
@@ -225,6 +261,8 @@ def train(cfg: TrainPipelineConfig) -> Path:
     while step < cfg.steps:
         batch = data.batch(sampler.next())
         loss, logs = policy.forward(batch)
+        loss_value = loss.item()
+        check_finite_loss(loss_value, logs, step + 1, Path(cfg.output_dir))
         loss.backward()
         if grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip, foreach=True)
@@ -235,7 +273,7 @@ def train(cfg: TrainPipelineConfig) -> Path:
         step += 1
 
         if cfg.log_freq > 0:
-            for key, value in {"loss": loss.item(), **logs}.items():
+            for key, value in {"loss": loss_value, **logs}.items():
                 sums[key] = sums.get(key, 0.0) + value
             window_steps += 1
             if step % cfg.log_freq == 0:
@@ -247,19 +285,22 @@ def train(cfg: TrainPipelineConfig) -> Path:
         if cfg.save_checkpoint and should_save_checkpoint(step, cfg.save_freq, cfg.steps):
             checkpoint_dir = get_step_checkpoint_dir(cfg.output_dir, cfg.steps, step)
             logger.info(f"Checkpoint policy after step {step}")
-            save_checkpoint(
-                checkpoint_dir=checkpoint_dir,
-                step=step,
-                cfg=cfg,
-                policy=policy,
-                optimizer=optimizer,
-                scheduler=scheduler,
-                preprocessor=preprocessor,
-                postprocessor=postprocessor,
-                num_processes=1,
-                batch_size=cfg.batch_size,
+            check_finite_weights(policy, step, Path(cfg.output_dir))
+            write_checkpoint_atomically(
+                checkpoint_dir,
+                lambda partial, step=step: save_checkpoint(
+                    checkpoint_dir=partial,
+                    step=step,
+                    cfg=cfg,
+                    policy=policy,
+                    optimizer=optimizer,
+                    scheduler=scheduler,
+                    preprocessor=preprocessor,
+                    postprocessor=postprocessor,
+                    num_processes=1,
+                    batch_size=cfg.batch_size,
+                ),
             )
-            update_last_checkpoint(checkpoint_dir)
             last_dir = checkpoint_dir
 
     if cfg.policy.push_to_hub:
@@ -280,7 +321,11 @@ def main() -> None:
     """Console entry point ``repadapt-train`` (same flags as ``lerobot-train``)."""
     init_logging()
     register_third_party_plugins()
-    _train_cli()
+    try:
+        _train_cli()
+    except NonFiniteLossError as err:
+        print(f"repadapt-train: error: {err}", file=sys.stderr)
+        sys.exit(1)
 
 
 if __name__ == "__main__":
