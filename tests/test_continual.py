@@ -39,7 +39,11 @@ def run(tmp_path_factory, one_torch_thread):
 def test_outputs(run):
     out, results = run
     assert {"results.json", "report.md", "continual.png"} <= {p.name for p in out.iterdir()}
-    assert json.loads((out / "results.json").read_text())["methods"].keys() == {"repadapt", "finetune", "joint"}
+    assert json.loads((out / "results.json").read_text())["methods"].keys() == {
+        "repadapt",
+        "finetune",
+        "joint",
+    }
     for name in ("repadapt", "finetune"):
         r = results["methods"][name]
         assert [row["task"] for row in r["tasks"]] == TASKS
@@ -59,7 +63,11 @@ def test_outputs(run):
 
 def test_evaluation_seeds_are_not_demonstration_seeds(run):
     out, _ = run
-    demo = {s for p in (out / "stages").glob("data__0*.json") for s in json.loads(p.read_text())["result"]["seeds"]}
+    demo = {
+        s
+        for p in (out / "stages").glob("data__0*.json")
+        for s in json.loads(p.read_text())["result"]["seeds"]
+    }
     evals = list((out / "work").rglob("metrics.json"))
     assert demo and evals
     for path in evals:
@@ -110,7 +118,9 @@ def test_lambda_zero_learns_from_the_new_task_only():
     nets = RepAdaptNetworks(5, 2, 8, 16, 1, True)
     n = 12
     is_source = torch.arange(n) < 8  # 8 samples of known tasks, 4 of the new one
-    base = StepBatch(torch.randn(n, 5), torch.randn(n, 2), torch.ones(n, 5), torch.ones(n, 2), is_source.long())
+    base = StepBatch(
+        torch.randn(n, 5), torch.randn(n, 2), torch.ones(n, 5), torch.ones(n, 2), is_source.long()
+    )
 
     def grads(batch):
         nets.zero_grad()
