@@ -115,6 +115,8 @@ def test_a_lock_left_by_a_killed_run_is_taken_over(tmp_path):
         ("--methods=[magic]", "--methods: unknown ['magic']"),
         ("--eval_episodes=0", "--eval_episodes must be >= 1"),
         ("--preset=fast", "--preset must be one of default, paper"),
+        ("--lambdas=[0.2,2]", "--lambdas must lie in [0, 1], got [2.0]"),
+        ("--methods=[repadapt_lambda7]", "--methods: unknown ['repadapt_lambda7']"),
     ],
 )
 def test_bad_flags_give_one_line_errors(flag, message, tmp_path, capsys):
@@ -128,3 +130,20 @@ def test_resuming_with_other_settings_is_refused_naming_them(finished):
     changed = {**TINY, "adapt_steps": 41}
     with pytest.raises(ValueError, match=r"other settings \(--adapt_steps: 40 there, 41 now\)"):
         run_experiment(ExperimentConfig(output_dir=str(out), **changed), progress=False)
+
+
+def test_a_lambda_sweep_and_the_paper_preset_resume_into_the_same_report(finished):
+    out, _ = finished
+    more = {**TINY, "methods": [*TINY["methods"], "repadapt_paper"], "lambdas": [0.5]}
+    results = run_experiment(ExperimentConfig(output_dir=str(out), **more), progress=False)
+    ran = results["this_run"]["stages_run"]
+    assert ran and all("lambda0.5" in stage or "paper" in stage for stage in ran), ran
+    methods = results["seeds"]["0"]["methods"]
+    assert methods["repadapt_lambda0.5"]["adapt"]["review_prob"] == 0.5
+    assert methods["repadapt_paper"]["adapt"]["review_prob"] == 0.1
+    paper_cfg = json.loads(next((out / "work/seed0/train/paper").rglob("config.json")).read_text())
+    assert paper_cfg["bc_weight"] == 0.0 and paper_cfg["discriminator_input"] == "action"
+    report = (out / "report.md").read_text()
+    assert "## λ sweep" in report and "| 0.5 | 1 |" in report
+    assert "| Agent, the paper's losses as written (preset paper) + review |" in report
+    assert (out / "lambda_sweep.png").stat().st_size > 1000

@@ -23,7 +23,11 @@ class ExperimentConfig:
         source_steps, adapt_steps, batch_size: optimizer steps of source learning and adaptation.
         curve_every, curve_episodes: evaluate adaptation checkpoints every this many steps, on
             this many episodes per task (the paper's Figure 3).
-        methods: which of ``METHODS`` to run.
+        methods: which of ``METHODS`` to run (``repadapt_lambda<λ>`` names the agent adapted with
+            that λ, e.g. ``repadapt_lambda0.25``).
+        lambdas: extra λ values for the review sweep (section 4.2's trade-off): each adds the
+            method ``repadapt_lambda<λ>`` from the agent's source checkpoint; λ = 0 and
+            ``review_prob`` are ``repadapt_finetune`` and ``repadapt``.
         expert_noise: action noise of the experts when recording (fraction of the action range).
         act_steps: lerobot-train steps of each ACT stage (LeRobot's loader is slow: ~5 steps/s).
         ppo_steps: environment steps of each PPO stage (source, then target).
@@ -49,7 +53,10 @@ class ExperimentConfig:
     methods: list[str] = field(
         default_factory=lambda: [
             "repadapt",
+            "repadapt_paper",
             "repadapt_finetune",
+            "no_contrastive",
+            "no_adversarial",
             "bc_finetune",
             "bc_review",
             "joint",
@@ -58,6 +65,7 @@ class ExperimentConfig:
             "ppo_finetune",
         ]
     )
+    lambdas: list[float] = field(default_factory=list)
     expert_noise: float = 0.1
     act_steps: int = 200
     ppo_steps: int = 20_000
@@ -71,9 +79,17 @@ class ExperimentConfig:
             raise ValueError(f"--review_prob must lie in [0, 1], got {self.review_prob}")
         if self.preset not in PRESETS:
             raise ValueError(f"--preset must be one of {', '.join(PRESETS)}, got {self.preset!r}")
-        unknown = [m for m in self.methods if m not in METHODS]
+        unknown = [m for m in self.methods if not is_method(m)]
         if unknown:
-            raise ValueError(f"--methods: unknown {unknown}; choose from {', '.join(METHODS)}")
+            raise ValueError(
+                f"--methods: unknown {unknown}; choose from {', '.join(METHODS)} or repadapt_lambda<λ>"
+            )
+        bad = [lam for lam in self.lambdas if not 0.0 <= lam <= 1.0]
+        if bad:
+            raise ValueError(f"--lambdas must lie in [0, 1], got {bad}")
+        self.methods = self.methods + [
+            name for name in (lambda_method_name(lam) for lam in self.lambdas) if name not in self.methods
+        ]
         for flag in (
             "source_episodes",
             "target_episodes",
@@ -122,7 +138,8 @@ class Method:
     """A way of learning the pair: the agent, or a baseline under the same protocol and data.
 
     ``source`` names the source training a method starts from (methods sharing it share the
-    checkpoint); ``review`` is True for lambda = ``review_prob``, False for lambda = 0.
+    checkpoint); ``review`` is True for lambda = ``review_prob``, False for lambda = 0, and
+    ``review_prob`` fixes lambda whatever ``--review_prob`` says (the sweep's methods).
     """
 
     name: str
@@ -131,11 +148,36 @@ class Method:
     source: str | None = None
     review: bool = False
     source_flags: dict[str, str] = field(default_factory=dict)
+    review_prob: float | None = None
 
 
 BC_ONLY = {"contrastive_weight": "0.0", "adversarial_weight": "0.0", "bc_weight": "1.0"}
 METHODS: dict[str, Method] = {
     "repadapt": Method("repadapt", "Agent + repetition adaptation (ours)", "repadapt", "agent", True),
+    "repadapt_paper": Method(
+        "repadapt_paper",
+        "Agent, the paper's losses as written (preset paper) + review",
+        "repadapt",
+        "paper",
+        True,
+        PRESETS["paper"],
+    ),
+    "no_contrastive": Method(
+        "no_contrastive",
+        "Ablation: agent without L_E (contrastive off) + review",
+        "repadapt",
+        "no_contrastive",
+        True,
+        {"contrastive_weight": "0.0"},
+    ),
+    "no_adversarial": Method(
+        "no_adversarial",
+        "Ablation: agent without L_GD (adversarial off) + review",
+        "repadapt",
+        "no_adversarial",
+        True,
+        {"adversarial_weight": "0.0"},
+    ),
     "repadapt_finetune": Method(
         "repadapt_finetune", "Agent + fine-tuning (λ = 0)", "repadapt", "agent", False
     ),
@@ -146,3 +188,32 @@ METHODS: dict[str, Method] = {
     "expert": Method("expert", "Expert", "expert"),
     "ppo_finetune": Method("ppo_finetune", "PPO (stable-baselines3) + fine-tuning", "ppo"),
 }
+
+
+LAMBDA_PREFIX = "repadapt_lambda"
+
+
+def lambda_method_name(lam: float) -> str:
+    return f"{LAMBDA_PREFIX}{lam:g}"
+
+
+def get_method(name: str) -> Method:
+    """A method by name: one of ``METHODS``, or ``repadapt_lambda<λ>`` (the agent with that λ)."""
+    if name in METHODS:
+        return METHODS[name]
+    if name.startswith(LAMBDA_PREFIX):
+        try:
+            lam = float(name[len(LAMBDA_PREFIX) :])
+        except ValueError:
+            lam = -1.0
+        if 0.0 <= lam <= 1.0:
+            return Method(name, f"Agent + review, λ = {lam:g}", "repadapt", "agent", True, review_prob=lam)
+    raise KeyError(name)
+
+
+def is_method(name: str) -> bool:
+    try:
+        get_method(name)
+    except KeyError:
+        return False
+    return True

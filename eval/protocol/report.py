@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from eval.protocol import paper
-from eval.protocol.config import METHODS
+from eval.protocol.config import LAMBDA_PREFIX, get_method
 
 TABLE_METHODS = [
     "repadapt",
+    "repadapt_paper",
     "repadapt_finetune",
+    "no_contrastive",
+    "no_adversarial",
     "bc_finetune",
     "bc_review",
     "joint",
@@ -20,6 +24,14 @@ TABLE_METHODS = [
     "ppo_finetune",
     "expert",
 ]
+# Our rows that stand for a row of the paper's tables.
+PAPER_ROW = {
+    "repadapt": "proposed",
+    "repadapt_paper": "proposed",
+    "repadapt_finetune": "proposed_finetune",
+    "ppo_finetune": "ppo_finetune",
+}
+PAPER_SOURCE_ROW = {"repadapt": "proposed", "repadapt_paper": "proposed", "ppo_finetune": "ppo"}
 
 
 def _collect(results: dict[str, Any], method: str, path: tuple[str, ...]) -> list[float]:
@@ -40,9 +52,14 @@ def _ms(values: list[float], scale: float = 1.0, digits: int = 1) -> str:
     return f"{arr.mean():.{digits}f} ± {arr.std():.{digits}f}"
 
 
+def _lambda_of(name: str) -> float | None:
+    return get_method(name).review_prob if name.startswith(LAMBDA_PREFIX) else None
+
+
 def _methods(results: dict[str, Any]) -> list[str]:
     present = {m for s in results["seeds"].values() for m in s["methods"]}
-    return [m for m in TABLE_METHODS if m in present]
+    sweep = sorted((m for m in present if m.startswith(LAMBDA_PREFIX)), key=_lambda_of)
+    return [m for m in TABLE_METHODS if m in present] + sweep
 
 
 def summary_table(results: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -66,75 +83,83 @@ def summary_table(results: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return rows
 
 
-def write_report(results: dict[str, Any], out: Path, plots: dict[str, str]) -> Path:
+def _label(results: dict[str, Any], method: str) -> str:
+    """The method's label, with its number of seeds where it ran on fewer than the others."""
+    n, total = sum(method in s["methods"] for s in results["seeds"].values()), len(results["seeds"])
+    return get_method(method).label + (f" ({n} of {total} seeds)" if n < total else "")
+
+
+def _paper_cells(table: dict[str, Any], method: str, rows: dict[str, str]) -> list[str]:
+    """The paper's success % and return ± std for the row that ``method`` stands for, or dashes."""
+    ref = table.get(rows.get(method, ""))
+    return [str(ref[0]), f"{ref[1]:.2f} ± {ref[2]:.2f}"] if ref else ["—", "—"]
+
+
+def _table(results: dict[str, Any], methods: list[str], header: list[str], cells) -> list[str]:
+    """A markdown table: one row per method, ``cells(method)`` its cells after the label (None: skip)."""
+    lines = ["| method | " + " | ".join(header) + " |", "|" + " --- |" * (len(header) + 1)]
+    for m in methods:
+        row = cells(m)
+        if row is not None:
+            lines.append(f"| {_label(results, m)} | " + " | ".join(row) + " |")
+    return lines
+
+
+def _paper_tables(results: dict[str, Any], methods: list[str]) -> list[str]:
+    """Tables 3-6 of the paper, our methods' rows with the paper's figures beside them."""
     cfg = results["config"]
     source, target = cfg["source_task"], cfg["target_task"]
-    methods = _methods(results)
-    seeds = list(results["seeds"])
-    lines = [
-        f"# repadapt-experiment: {source} → {target}",
-        "",
-        f"Seeds {', '.join(seeds)}; {cfg['source_episodes']} source and {cfg['target_episodes']} target "
-        f"demonstrations per seed (expert noise {cfg['expert_noise']}); {cfg['eval_episodes']} evaluation "
-        f"episodes per policy and task; preset `{cfg['preset']}`; λ = {cfg['review_prob']}; "
-        f"{cfg['source_steps']} source and {cfg['adapt_steps']} adaptation steps at batch "
-        f"{cfg['batch_size']}. "
-        "Numbers are mean ± std over seeds. The paper's figures (Sensors 2022) stand beside ours where it "
-        "reports the same row.",
-        "",
-        f"## Table 3: source task ({source}) before adaptation",
-        "",
-        "| method | success % | return | paper: success % | paper: return |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    p3 = paper.SOURCE.get(source, {})
-    paper_key = {"repadapt": "proposed", "repadapt_finetune": "proposed", "ppo_finetune": "ppo"}
-    for m in methods:
-        if not _collect(results, m, ("source_before", "success_rate")):
-            continue
-        ref = p3.get(paper_key.get(m, ""), None)
-        lines.append(
-            f"| {METHODS[m].label} | {_ms(_collect(results, m, ('source_before', 'success_rate')), 100)} | "
-            f"{_ms(_collect(results, m, ('source_before', 'return_mean')))} | "
-            f"{ref[0] if ref else '—'} | {f'{ref[1]:.2f} ± {ref[2]:.2f}' if ref else '—'} |"
-        )
-    p4 = paper.TARGET.get(target, {})
-    paper_key4 = {
-        "repadapt": "proposed",
-        "repadapt_finetune": "proposed_finetune",
-        "ppo_finetune": "ppo_finetune",
-    }
-    lines += [
-        "",
-        f"## Table 4: target task ({target}) after adaptation",
-        "",
-        "| method | success % | return | paper: success % | paper: return |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for m in methods:
-        ref = p4.get(paper_key4.get(m, ""), None)
-        lines.append(
-            f"| {METHODS[m].label} | {_ms(_collect(results, m, ('target_after', 'success_rate')), 100)} | "
-            f"{_ms(_collect(results, m, ('target_after', 'return_mean')))} | "
-            f"{ref[0] if ref else '—'} | {f'{ref[1]:.2f} ± {ref[2]:.2f}' if ref else '—'} |"
-        )
+
+    def get(m: str, *path: str) -> list[float]:
+        return _collect(results, m, path)
+
+    p3, p4 = paper.SOURCE.get(source, {}), paper.TARGET.get(target, {})
     p5 = paper.DETERIORATION.get(source, {})
+    p6 = paper.EPOCH_SECONDS.get(results.get("pair", ""), {})
+    success_return = ["success %", "return", "paper: success %", "paper: return"]
+    lines = [f"## Table 3: source task ({source}) before adaptation", ""]
+    lines += _table(
+        results,
+        methods,
+        success_return,
+        lambda m: (
+            [
+                _ms(get(m, "source_before", "success_rate"), 100),
+                _ms(get(m, "source_before", "return_mean")),
+                *_paper_cells(p3, m, PAPER_SOURCE_ROW),
+            ]
+            if get(m, "source_before", "success_rate")
+            else None
+        ),
+    )
+    lines += ["", f"## Table 4: target task ({target}) after adaptation", ""]
+    lines += _table(
+        results,
+        methods,
+        success_return,
+        lambda m: [
+            _ms(get(m, "target_after", "success_rate"), 100),
+            _ms(get(m, "target_after", "return_mean")),
+            *_paper_cells(p4, m, PAPER_ROW),
+        ],
+    )
     lines += [
         "",
         f"## Table 5: source task ({source}) after adaptation: deterioration",
         "",
         "Deterioration = source success before minus after adaptation, in points (lower is better).",
         "",
-        "| method | source success after % | deterioration (points) | paper: deterioration |",
-        "| --- | --- | --- | --- |",
     ]
-    for m in methods:
-        ref = p5.get(paper_key4.get(m, ""), None)
-        lines.append(
-            f"| {METHODS[m].label} | {_ms(_collect(results, m, ('source_after', 'success_rate')), 100)} | "
-            f"{_ms(_collect(results, m, ('deterioration_points',)))} | {ref if ref is not None else '—'} |"
-        )
-    p6 = paper.EPOCH_SECONDS.get(cfg.get("pair", ""), paper.EPOCH_SECONDS.get(results.get("pair", ""), {}))
+    lines += _table(
+        results,
+        methods,
+        ["source success after %", "deterioration (points)", "paper: deterioration"],
+        lambda m: [
+            _ms(get(m, "source_after", "success_rate"), 100),
+            _ms(get(m, "deterioration_points")),
+            str(p5.get(PAPER_ROW.get(m, ""), "—")),
+        ],
+    )
     lines += [
         "",
         "## Table 6: training time of adaptation",
@@ -143,17 +168,128 @@ def write_report(results: dict[str, Any], out: Path, plots: dict[str, str]) -> P
         "on this machine's 2 CPU cores (the paper: a GTX 1080 Ti). ACT runs through lerobot-train; PPO's "
         "time is for its environment-step budget, not epochs.",
         "",
-        "| method | s / epoch | adaptation wall s | paper: s / epoch |",
+    ]
+    lines += _table(
+        results,
+        [m for m in methods if m != "expert"],
+        ["s / epoch", "adaptation wall s", "paper: s / epoch"],
+        lambda m: [
+            _ms(get(m, "adapt", "s_per_epoch"), digits=3),
+            _ms(get(m, "adapt", "train_s")),
+            str(p6.get(PAPER_ROW.get(m, ""), "—")),
+        ],
+    )
+    return lines
+
+
+def lambda_sweep(results: dict[str, Any]) -> list[dict[str, Any]]:
+    """Target success and source deterioration per λ of the agent (section 4.2's trade-off)."""
+    cfg = results["config"]
+    by_lambda = {0.0: "repadapt_finetune", float(cfg["review_prob"]): "repadapt"}
+    for m in _methods(results):
+        if m.startswith(LAMBDA_PREFIX):
+            by_lambda[_lambda_of(m)] = m
+    rows = []
+    for lam, m in sorted(by_lambda.items()):
+        target = _collect(results, m, ("target_after", "success_rate"))
+        drop = _collect(results, m, ("deterioration_points",))
+        if target and drop:
+            rows.append(
+                {
+                    "lambda": lam,
+                    "method": m,
+                    "seeds": len(target),
+                    "target_success_mean": 100 * float(np.mean(target)),
+                    "target_success_std": 100 * float(np.std(target)),
+                    "deterioration_mean": float(np.mean(drop)),
+                    "deterioration_std": float(np.std(drop)),
+                }
+            )
+    return rows
+
+
+def _lambda_section(results: dict[str, Any], plots: dict[str, str]) -> list[str]:
+    rows = lambda_sweep(results)
+    if len(rows) < 3:
+        return []
+    lines = [
+        "",
+        "## λ sweep: target success against source deterioration",
+        "",
+        "The agent from the same source checkpoint, adapted with each λ (the probability of a review "
+        "iteration, Algorithm 2); λ = 0 is fine-tuning.",
+        "",
+        "| λ | seeds | target success % | source deterioration (points) |",
         "| --- | --- | --- | --- |",
     ]
-    for m in methods:
-        if m == "expert":
-            continue
-        ref = p6.get(paper_key4.get(m, ""), None)
-        lines.append(
-            f"| {METHODS[m].label} | {_ms(_collect(results, m, ('adapt', 's_per_epoch')), digits=3)} | "
-            f"{_ms(_collect(results, m, ('adapt', 'train_s')))} | {ref if ref is not None else '—'} |"
-        )
+    lines += [
+        f"| {r['lambda']:g} | {r['seeds']} | {r['target_success_mean']:.1f} ± "
+        f"{r['target_success_std']:.1f} | {r['deterioration_mean']:.1f} ± {r['deterioration_std']:.1f} |"
+        for r in rows
+    ]
+    if "lambda" in plots:
+        lines += ["", f"![λ sweep]({plots['lambda']})"]
+    return lines
+
+
+def plot_lambda_sweep(results: dict[str, Any], path: Path) -> bool:
+    rows = lambda_sweep(results)
+    if len(rows) < 3:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.8), dpi=120)
+    x = [r["deterioration_mean"] for r in rows]
+    y = [r["target_success_mean"] for r in rows]
+    ax.errorbar(
+        x,
+        y,
+        xerr=[r["deterioration_std"] for r in rows],
+        yerr=[r["target_success_std"] for r in rows],
+        fmt="o-",
+        capsize=3,
+    )
+    for r, xi, yi in zip(rows, x, y, strict=True):
+        ax.annotate(f"λ={r['lambda']:g}", (xi, yi), textcoords="offset points", xytext=(5, 4), fontsize=8)
+    ax.set_xlabel("source deterioration (points, lower is better)")
+    ax.set_ylabel("target success %")
+    ax.set_ylim(-5, 105)
+    fig.tight_layout()
+    _save_figure(fig, path)
+    return True
+
+
+def _save_figure(fig, path: Path) -> None:
+    """Write a figure through a temporary file, so a killed run never leaves a truncated PNG."""
+    import matplotlib.pyplot as plt
+
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    fig.savefig(tmp, format="png")
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def write_report(results: dict[str, Any], out: Path, plots: dict[str, str]) -> Path:
+    cfg = results["config"]
+    methods = _methods(results)
+    seeds = list(results["seeds"])
+    lines = [
+        f"# repadapt-experiment: {cfg['source_task']} → {cfg['target_task']}",
+        "",
+        f"Seeds {', '.join(seeds)}; {cfg['source_episodes']} source and {cfg['target_episodes']} target "
+        f"demonstrations per seed (expert noise {cfg['expert_noise']}); {cfg['eval_episodes']} evaluation "
+        f"episodes per policy and task; preset `{cfg['preset']}`; λ = {cfg['review_prob']}; "
+        f"{cfg['source_steps']} source and {cfg['adapt_steps']} adaptation steps at batch "
+        f"{cfg['batch_size']}. "
+        "Numbers are mean ± std over seeds. The paper's figures (Sensors 2022) stand beside ours where it "
+        "reports the same row (for the agent with our defaults and with the paper's losses alike).",
+        "",
+        *_paper_tables(results, methods),
+        *_lambda_section(results, plots),
+    ]
     emb = [
         s["methods"]["repadapt"].get("embedding")
         for s in results["seeds"].values()
@@ -209,7 +345,7 @@ def write_report(results: dict[str, Any], out: Path, plots: dict[str, str]) -> P
         lines += [f"ACT's budget: {cfg['act_steps']} lerobot-train steps per stage."]
     lines += ["", f"Versions: {results.get('versions')}", ""]
     path = out / "report.md"
-    tmp = path.with_suffix(".md.tmp")
+    tmp = path.with_name(f".report.md.tmp-{os.getpid()}")
     tmp.write_text("\n".join(lines))
     tmp.replace(path)
     return path
@@ -234,7 +370,7 @@ def plot_curves(results: dict[str, Any], path: Path) -> bool:
         steps = [row["step"] for row in curves[0]]
         for role, colour in (("source", "tab:blue"), ("target", "tab:orange")):
             values = np.array([[row[role] for row in c] for c in curves]) * 100
-            ax.plot(steps, values.mean(0), style, color=colour, label=f"{METHODS[m].label}: {role}")
+            ax.plot(steps, values.mean(0), style, color=colour, label=f"{get_method(m).label}: {role}")
             drew = True
     if not drew:
         plt.close(fig)
@@ -244,8 +380,7 @@ def plot_curves(results: dict[str, Any], path: Path) -> bool:
     ax.set_ylim(-5, 105)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save_figure(fig, path)
     return True
 
 
@@ -255,13 +390,17 @@ def write_outputs(results: dict[str, Any], out: Path) -> None:
     plots: dict[str, str] = {}
     if plot_curves(results, out / "figure3_adaptation.png"):
         plots["curve"] = "figure3_adaptation.png"
+    if plot_lambda_sweep(results, out / "lambda_sweep.png"):
+        plots["lambda"] = "lambda_sweep.png"
     tsne = [
         s["methods"]["repadapt"]["embedding"]["plot"]
         for s in results["seeds"].values()
         if "embedding" in s["methods"].get("repadapt", {})
     ]
     if tsne:
-        shutil.copy(tsne[0], out / "figure7_tsne.png")
+        tmp = out / f".figure7_tsne.png.tmp-{os.getpid()}"
+        shutil.copy(tsne[0], tmp)
+        os.replace(tmp, out / "figure7_tsne.png")
         plots["tsne"] = "figure7_tsne.png"
     results["summary"] = summary_table(results)
     from eval.protocol.stages import write_json_atomic
