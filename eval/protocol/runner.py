@@ -23,7 +23,7 @@ from dataset_tools.record import record_dataset
 from dataset_tools.tasks import get_task
 from eval.evaluate import evaluate
 from eval.protocol import training
-from eval.protocol.config import METHODS, PRESETS, ExperimentConfig, Method
+from eval.protocol.config import PRESETS, ExperimentConfig, Method, get_method
 from eval.protocol.stages import StageStore
 
 logger = logging.getLogger(__name__)
@@ -172,6 +172,8 @@ class SeedRun:
     def adapt(self, method: Method, source_ckpt: str, data: dict[str, Any]) -> dict[str, Any]:
         review = self.cfg.review_prob if method.review else 0.0
         curve = method.name in CURVE_METHODS
+        if method.review_prob is not None:
+            review = method.review_prob
 
         def run(work: Path) -> dict[str, Any]:
             save_freq = self.cfg.curve_every if curve else self.cfg.adapt_steps
@@ -292,7 +294,7 @@ class SeedRun:
         data = self.data()
         methods = {}
         for name in self.cfg.methods:
-            method = METHODS[name]
+            method = get_method(name)
             if method.kind == "ppo" and not all(
                 get_task(t).family == "classic" for t in (self.source, self.target)
             ):
@@ -350,7 +352,7 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = True) -> dict[str, An
 
 
 # Settings that do not change any stage's result: a rerun may change them freely.
-RESUME_NEUTRAL = {"output_dir", "seeds", "methods", "jobs"}
+RESUME_NEUTRAL = {"output_dir", "seeds", "methods", "lambdas", "jobs"}
 
 
 def check_same_settings(cfg: ExperimentConfig, out: Path) -> None:
