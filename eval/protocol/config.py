@@ -28,6 +28,7 @@ class ExperimentConfig:
         lambdas: extra λ values for the review sweep (section 4.2's trade-off): each adds the
             method ``repadapt_lambda<λ>`` from the agent's source checkpoint; λ = 0 and
             ``review_prob`` are ``repadapt_finetune`` and ``repadapt``.
+        lambda_seeds: the seeds the sweep's methods run on (default: every seed).
         expert_noise: action noise of the experts when recording (fraction of the action range).
         act_steps: lerobot-train steps of each ACT stage (LeRobot's loader is slow: ~5 steps/s).
         ppo_steps: environment steps of each PPO stage (source, then target).
@@ -66,6 +67,7 @@ class ExperimentConfig:
         ]
     )
     lambdas: list[float] = field(default_factory=list)
+    lambda_seeds: list[int] | None = None
     expert_noise: float = 0.1
     act_steps: int = 200
     ppo_steps: int = 20_000

@@ -296,6 +296,9 @@ class SeedRun:
         for name in self.cfg.methods:
             method = get_method(name)
             if method.kind == "ppo" and not all(
+            if method.review_prob is not None and self.cfg.lambda_seeds not in (None, []):
+                if self.seed not in self.cfg.lambda_seeds:
+                    continue  # the λ sweep runs on its own seeds only
                 get_task(t).family == "classic" for t in (self.source, self.target)
             ):
                 continue  # the paper's PPO baseline is run on Pendulum -> CartPole only
@@ -352,7 +355,7 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = True) -> dict[str, An
 
 
 # Settings that do not change any stage's result: a rerun may change them freely.
-RESUME_NEUTRAL = {"output_dir", "seeds", "methods", "lambdas", "jobs"}
+RESUME_NEUTRAL = {"output_dir", "seeds", "methods", "lambdas", "lambda_seeds", "jobs"}
 
 
 def check_same_settings(cfg: ExperimentConfig, out: Path) -> None:
