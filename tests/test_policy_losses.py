@@ -244,3 +244,72 @@ def test_loss_weights_scale_each_term():
     losses = algorithm1_step(nets, single, 1.0, 0.0, LossWeights(contrastive=2.0, adversarial=0.5, bc=3.0))
     want = 2.0 * losses.contrastive + 0.5 * (losses.generator + losses.discriminator) + 3.0 * losses.bc
     assert losses.total.item() == pytest.approx(want.item(), rel=1e-6)
+
+
+def reference_adversarial_losses(discriminator, expert_action, agent_action, state=None):
+    """The three-forward formulation the shared D(a) call replaced: D(â), D(a.detach()), and D(a)
+    with detached parameters for G's loss."""
+    from torch.func import functional_call
+
+    state_in = None if state is None else state.detach()
+    logit_expert = discriminator(expert_action, state_in)
+    logit_agent = discriminator(agent_action.detach(), state_in)
+    loss_d = -(
+        torch.nn.functional.logsigmoid(logit_expert).mean()
+        + torch.nn.functional.logsigmoid(-logit_agent).mean()
+    )
+    frozen = {name: p.detach() for name, p in discriminator.named_parameters()}
+    loss_g = -torch.nn.functional.logsigmoid(functional_call(discriminator, frozen, (agent_action, state_in)))
+    correct = torch.cat([(logit_expert > 0), (logit_agent < 0)]).float()
+    return loss_d, loss_g.mean(), correct.mean().detach()
+
+
+def _step_and_grads(nets, run):
+    nets.zero_grad(set_to_none=True)
+    torch.manual_seed(7)  # the noisy copy's draw
+    losses = run()
+    losses.total.backward()
+    return losses, {name: p.grad.clone() for name, p in nets.named_parameters() if p.grad is not None}
+
+
+@pytest.mark.parametrize("use_state", [False, True])
+@pytest.mark.parametrize("algorithm", ["algorithm1", "review", "target"])
+def test_shared_discriminator_call_gives_the_same_bits_as_three_forwards(monkeypatch, use_state, algorithm):
+    """One D forward on G's action with routed gradients equals the separate calls exactly: the
+    same losses and the same gradient of every parameter, at the policy's real sizes."""
+    import policies.repadapt.algorithms as algorithms
+
+    torch.manual_seed(0)
+    nets = RepAdaptNetworks(4, 2, 64, 256, 2, discriminator_uses_state=use_state)
+    batch, is_source = two_task_batch(160, 96)
+
+    def run():
+        if algorithm == "algorithm1":
+            return algorithm1_step(nets, batch.select(is_source), 1.0, 1.0)
+        step = algorithm2_review_step if algorithm == "review" else algorithm2_target_step
+        return step(nets, batch, is_source, 1.0, 1.0, True)
+
+    shared, shared_grads = _step_and_grads(nets, run)
+    monkeypatch.setattr(algorithms, "adversarial_losses", reference_adversarial_losses)
+    reference, reference_grads = _step_and_grads(nets, run)
+    for field in ("total", "contrastive", "generator", "discriminator", "bc", "d_accuracy"):
+        assert torch.equal(getattr(shared, field), getattr(reference, field)), field
+    assert shared_grads.keys() == reference_grads.keys() == dict(nets.named_parameters()).keys()
+    for name, grad in shared_grads.items():
+        assert torch.equal(grad, reference_grads[name]), name
+
+
+def test_shared_discriminator_call_without_grad_and_with_a_frozen_discriminator():
+    nets = small_nets(use_state=True)
+    state, expert = torch.randn(8, 4), torch.randn(8, 2)
+    with torch.no_grad():
+        agent = nets.generator(nets.encoder(state))
+        no_grad = adversarial_losses(nets.discriminator, expert, agent, state)
+    want = reference_adversarial_losses(nets.discriminator, expert, agent, state)
+    assert all(torch.equal(a, b) for a, b in zip(no_grad, want, strict=True))
+    nets.discriminator.requires_grad_(False)
+    agent = nets.generator(nets.encoder(state))
+    _, loss_g, _ = adversarial_losses(nets.discriminator, expert, agent, state)
+    loss_g.backward()
+    assert all(p.grad is None for p in nets.discriminator.parameters())
+    assert all(p.grad is not None for p in nets.generator.parameters())

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
+from torch.autograd.function import once_differentiable
 from torch.func import functional_call
 
 from .networks import Discriminator, RepAdaptNetworks
@@ -113,6 +114,56 @@ def contrastive_loss(
     return (per_pair * weight).sum() / weight.sum().clamp(min=1.0)
 
 
+class _SharedAgentScore(torch.autograd.Function):
+    """D(a) on G's action, computed once and used twice with its gradients routed apart.
+
+    Returns the logits twice: D's loss uses the first, G's loss the second. In the backward pass
+    the gradient of the first reaches only D's parameters (as if ``a`` were detached) and the
+    gradient of the second only ``a`` (as if D's parameters were detached). This is exactly what
+    two separate calls, ``D(a.detach())`` and ``functional_call(D, detached params, a)``, give
+    (the same operations on the same values, so the same bits), with one forward pass of D
+    instead of two. Not twice differentiable.
+    """
+
+    @staticmethod
+    def forward(ctx, discriminator: Discriminator, state: Tensor | None, action: Tensor, *params: Tensor):
+        names = [name for name, _ in discriminator.named_parameters()]
+        with torch.enable_grad():
+            leaves = [p.detach().requires_grad_(p.requires_grad) for p in params]
+            action_leaf = action.detach().requires_grad_(action.requires_grad)
+            weights = dict(zip(names, leaves, strict=True))
+            logit = functional_call(discriminator, weights, (action_leaf, state))
+        ctx.set_materialize_grads(False)
+        ctx.inner = (logit, action_leaf, leaves)
+        out = logit.detach()
+        return out, out.clone()
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_for_d: Tensor | None, grad_for_g: Tensor | None):
+        logit, action_leaf, leaves = ctx.inner
+        grad_params: list[Tensor | None] = [None] * len(leaves)
+        grad_action = None
+        wanted = [i for i, leaf in enumerate(leaves) if leaf.requires_grad]
+        if grad_for_d is not None and wanted and logit.requires_grad:
+            grads = torch.autograd.grad(logit, [leaves[i] for i in wanted], grad_for_d, retain_graph=True)
+            for i, grad in zip(wanted, grads, strict=True):
+                grad_params[i] = grad
+        if grad_for_g is not None and action_leaf.requires_grad:
+            (grad_action,) = torch.autograd.grad(logit, action_leaf, grad_for_g, retain_graph=True)
+        return None, None, grad_action, *grad_params
+
+
+def _score_agent_action(discriminator: Discriminator, agent_action: Tensor, state: Tensor | None):
+    """(logits for D's loss, logits for G's loss) of G's action: one D forward, routed gradients."""
+    params = list(discriminator.parameters())
+    needs_grad = agent_action.requires_grad or any(p.requires_grad for p in params)
+    if not (torch.is_grad_enabled() and needs_grad):
+        logit = discriminator(agent_action, state)
+        return logit, logit
+    return _SharedAgentScore.apply(discriminator, state, agent_action, *params)
+
+
 def adversarial_losses(
     discriminator: Discriminator, expert_action: Tensor, agent_action: Tensor, state: Tensor | None = None
 ) -> tuple[Tensor, Tensor, Tensor]:
@@ -125,10 +176,10 @@ def adversarial_losses(
     deterministic policy gradient through D: G's loss is -log D(G(E(s))) (the non-saturating GAN
     loss). Logs of sigmoids are computed from logits (``logsigmoid``) for stability.
 
-    Routing: D's loss sees ``agent_action.detach()``, so it reaches only D's parameters. G's loss
-    calls D through ``torch.func.functional_call`` with detached parameters, so it reaches only
-    what produced ``agent_action`` (E and G), never D. One optimizer on the sum of both therefore
-    plays the min-max game.
+    Routing: D's loss reaches only D's parameters (as with ``agent_action.detach()``), G's loss
+    only what produced ``agent_action`` (E and G), never D (as with D's parameters detached). One
+    optimizer on the sum of both therefore plays the min-max game. D(a) is computed once for both
+    losses and its gradients are routed apart in the backward pass (:class:`_SharedAgentScore`).
 
     Args:
         discriminator: D, returning logits.
@@ -138,11 +189,8 @@ def adversarial_losses(
     """
     state_in = None if state is None else state.detach()
     logit_expert = discriminator(expert_action, state_in)
-    logit_agent = discriminator(agent_action.detach(), state_in)
+    logit_agent, logit_for_g = _score_agent_action(discriminator, agent_action, state_in)
     loss_d = -(F.logsigmoid(logit_expert).mean() + F.logsigmoid(-logit_agent).mean())
-
-    frozen = {name: p.detach() for name, p in discriminator.named_parameters()}
-    logit_for_g = functional_call(discriminator, frozen, (agent_action, state_in))
     loss_g = -F.logsigmoid(logit_for_g).mean()
 
     correct = torch.cat([(logit_expert > 0), (logit_agent < 0)]).float()
