@@ -295,10 +295,10 @@ class SeedRun:
         methods = {}
         for name in self.cfg.methods:
             method = get_method(name)
-            if method.kind == "ppo" and not all(
             if method.review_prob is not None and self.cfg.lambda_seeds not in (None, []):
                 if self.seed not in self.cfg.lambda_seeds:
                     continue  # the λ sweep runs on its own seeds only
+            if method.kind == "ppo" and not all(
                 get_task(t).family == "classic" for t in (self.source, self.target)
             ):
                 continue  # the paper's PPO baseline is run on Pendulum -> CartPole only
