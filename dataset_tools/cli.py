@@ -12,11 +12,12 @@ Flags follow LeRobot's style (``--key=value``), parsed by draccus from the datac
 from __future__ import annotations
 
 import logging
-import pickle
 import sys
 from dataclasses import dataclass, field
 
 import draccus
+
+from policies.repadapt.cli_errors import USER_ERRORS, parse_flags, run_cli
 
 
 @dataclass
@@ -157,18 +158,10 @@ COMMANDS = {
     "push": (PushConfig, run_push),
     "pull": (PullConfig, run_pull),
 }
-USER_ERRORS = (
-    ValueError,
-    FileNotFoundError,
-    FileExistsError,
-    NotADirectoryError,
-    RuntimeError,
-    pickle.UnpicklingError,
-    PermissionError,
-)
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Console entry point; 0, 1 for bad input or a failed command, 2 for a bad flag, 130 on Ctrl-C."""
     argv = sys.argv[1:] if argv is None else argv
     prog = "repadapt-data"
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
@@ -181,17 +174,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"usage: {prog} {{{','.join(COMMANDS)}}} [--flag=value ...]\n" + (__doc__ or ""))
         return 0
     config_class, run = COMMANDS[argv[0]]
-    cfg = draccus.parse(config_class=config_class, args=argv[1:], prog=f"{prog} {argv[0]}")
-    _quiet_libraries()
-    try:
+
+    def body() -> None:
+        cfg = parse_flags(
+            lambda: draccus.parse(config_class=config_class, args=argv[1:], prog=f"{prog} {argv[0]}")
+        )
+        _quiet_libraries()
         run(cfg)
-    except USER_ERRORS as err:
-        print(f"{prog} {argv[0]}: error: {err}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"{prog} {argv[0]}: interrupted; nothing was written at the output path", file=sys.stderr)
-        return 130
-    return 0
+
+    return run_cli(
+        f"{prog} {argv[0]}",
+        body,
+        errors=(*USER_ERRORS, RuntimeError),
+        interrupted="; nothing was written at the output path",
+    )
 
 
 def _quiet_libraries() -> None:

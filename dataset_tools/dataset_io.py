@@ -1,14 +1,15 @@
-"""Read a LeRobot dataset's frames as arrays, naming the file when something is missing or corrupt."""
+"""Read a LeRobot dataset's frames as arrays, refusing a damaged one (naming the file, episode and frame)."""
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-REQUIRED_META = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
+from policies.repadapt.dataset_checks import check_dataset, check_task_specs_fit
+from policies.repadapt.task_spec import TaskSpec, read_task_specs
 
 
 @dataclass
@@ -24,6 +25,7 @@ class DatasetFrames:
     done: np.ndarray
     episode_index: np.ndarray
     task: list[str]
+    features: dict = field(default_factory=dict)
 
     @property
     def num_episodes(self) -> int:
@@ -44,24 +46,12 @@ class DatasetFrames:
             }
 
 
-def check_dataset_files(root: str | os.PathLike) -> Path:
-    """Raise FileNotFoundError naming the first missing metadata file of the dataset at ``root``."""
-    root = Path(root)
-    if not root.is_dir():
-        raise FileNotFoundError(f"dataset root {root} does not exist")
-    for rel in REQUIRED_META:
-        if not (root / rel).is_file():
-            raise FileNotFoundError(f"{root / rel} is missing: {root} is not a complete LeRobot dataset")
-    if not list((root / "data").glob("*/*.parquet")):
-        raise FileNotFoundError(f"{root / 'data'} holds no parquet files: {root} has no frames")
-    return root
-
-
 def load_frames(repo_id: str, root: str | os.PathLike) -> DatasetFrames:
-    """Load a dataset through LeRobot's own reader and return its frames as arrays."""
+    """Check the dataset (:func:`check_dataset`), then load it through LeRobot's own reader as arrays."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    root = check_dataset_files(root)
+    root = Path(root)
+    features = check_dataset(root)["features"]
     try:
         dataset = LeRobotDataset(repo_id, root=root)
         table = dataset.hf_dataset.with_format(None).data.table
@@ -87,4 +77,12 @@ def load_frames(repo_id: str, root: str | os.PathLike) -> DatasetFrames:
         done=column("next.done").reshape(-1).astype(bool),
         episode_index=table.column("episode_index").to_numpy(),
         task=[index_to_task[int(i)] for i in task_index],
+        features=features,
     )
+
+
+def task_specs_of(frames: DatasetFrames) -> dict[str, TaskSpec]:
+    """``meta/repadapt_tasks.json`` of the dataset, checked against its tasks and stored widths."""
+    specs = read_task_specs(frames.root)
+    check_task_specs_fit(frames.root, specs, frames.features, sorted(set(frames.task)))
+    return specs

@@ -27,6 +27,8 @@ from pathlib import Path, PurePosixPath
 import fsspec
 from fsspec import AbstractFileSystem
 
+from policies.repadapt.dataset_checks import DatasetError, check_dataset
+
 _HUB_DEFAULT_ENDPOINT = "https://huggingface.co"
 
 INFO_PATH = "meta/info.json"
@@ -119,6 +121,7 @@ def push_dataset(
     branch = branch or revision
     root = Path(root).expanduser()
     check_dataset_root(root)
+    check_dataset(root)  # a damaged dataset is not published
     if remote is not None:
         if branch:
             raise ValueError(
@@ -222,6 +225,13 @@ def pull_dataset(
             _download_from_remote(repo_id, remote, staging)
         shutil.rmtree(staging / ".cache", ignore_errors=True)  # huggingface_hub's local_dir bookkeeping
         check_dataset_root(staging, flag=f"the download of {repo_id}")
+        try:
+            check_dataset(staging)  # a damaged download is not moved into place
+        except (DatasetError, FileNotFoundError) as err:
+            raise DatasetError(
+                f"the download of {repo_id} is damaged, nothing was written at {root}: "
+                + str(err).replace(str(staging), "<download>")
+            ) from None
         if root.exists() or root.is_symlink():  # overwrite: swap, then drop the old copy
             old = Path(tempfile.mkdtemp(prefix=f".{root.name}.old-", dir=root.parent))
             os.replace(root, old / root.name)

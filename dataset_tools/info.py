@@ -6,14 +6,13 @@ import os
 
 import numpy as np
 
-from dataset_tools.dataset_io import load_frames
-from policies.repadapt.task_spec import read_task_specs
+from dataset_tools.dataset_io import load_frames, task_specs_of
 
 
 def dataset_summary(repo_id: str, root: str | os.PathLike) -> dict:
     """Episodes, frames, tasks with their true sizes, and per-task return and success."""
     frames = load_frames(repo_id, root)
-    specs = read_task_specs(root)
+    specs = task_specs_of(frames)
     per_task: dict[str, dict] = {}
     for episode in frames.episodes():
         row = per_task.setdefault(episode["task"][0], {"returns": [], "successes": []})

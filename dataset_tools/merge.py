@@ -15,10 +15,10 @@ import numpy as np
 from tqdm import tqdm
 
 from dataset_tools.atomic import atomic_directory
-from dataset_tools.dataset_io import load_frames
+from dataset_tools.dataset_io import load_frames, task_specs_of
 from dataset_tools.fast_writer import skip_needless_image_embedding
 from dataset_tools.record import ACTION, STATE
-from policies.repadapt.task_spec import TaskSpec, read_task_specs, write_task_specs
+from policies.repadapt.task_spec import TaskSpec, write_task_specs
 
 ENV_STATE = "observation.environment_state"
 
@@ -86,7 +86,7 @@ def merge_datasets(
     if len(repo_ids) < 2:
         raise ValueError("--repo_ids needs at least two datasets to merge")
     inputs = [load_frames(r, p) for r, p in zip(repo_ids, roots, strict=True)]
-    specs = _union_specs([(str(p), read_task_specs(p)) for p in roots])
+    specs = _union_specs([(str(f.root), task_specs_of(f)) for f in inputs])
     state_dim = max(s.state_dim for s in specs.values())
     action_dim = max(min_action_dim, *(s.action_dim for s in specs.values()))
     fps = {f.fps for f in inputs}

@@ -25,9 +25,9 @@ from pathlib import Path
 from typing import Any
 
 import draccus
-from draccus.utils import DecodingError, ParsingError
 
 from eval.errors import EvalInputError
+from policies.repadapt.cli_errors import parse_flags, run_cli
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -183,15 +183,16 @@ def main(argv: list[str] | None = None) -> int:
     """Console entry point; returns the exit status (0, or 2 for bad input)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
+
+    def body() -> None:
         if argv and argv[0] == "compare":
-            run_compare(draccus.parse(CompareArgs, args=argv[1:], prog="repadapt-eval compare"))
+            run_compare(
+                parse_flags(lambda: draccus.parse(CompareArgs, args=argv[1:], prog="repadapt-eval compare"))
+            )
         else:
-            run_eval(draccus.parse(EvalArgs, args=argv, prog="repadapt-eval"))
-    except (EvalInputError, DecodingError, ParsingError) as err:
-        print(f"repadapt-eval: error: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    return 0
+            run_eval(parse_flags(lambda: draccus.parse(EvalArgs, args=argv, prog="repadapt-eval")))
+
+    return run_cli("repadapt-eval", body, errors=(EvalInputError,), code=EXIT_BAD_INPUT)
 
 
 if __name__ == "__main__":

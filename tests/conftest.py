@@ -1,4 +1,5 @@
-"""Shared test set-up: the DAPG experts from ../shared/experts, off-screen rendering, small datasets."""
+"""Shared test set-up: the DAPG experts from ../shared/experts, off-screen rendering, small datasets,
+a loopback fake Hub, and the check of a CLI's one-line error."""
 
 from __future__ import annotations
 
@@ -40,3 +41,48 @@ def one_torch_thread():
 
     with torch_threads(1):
         yield
+
+
+@pytest.fixture
+def fake_hub(monkeypatch: pytest.MonkeyPatch, tmp_path_factory: pytest.TempPathFactory):
+    """Point the real huggingface_hub client at a loopback fake Hub, with xet off."""
+    from hub_server import FakeHub  # tests/ is on sys.path (a rootdir-less folder with a conftest)
+    from huggingface_hub import constants, hf_api
+
+    server = FakeHub().start()
+    try:
+        url = server.url
+        monkeypatch.setenv("HF_ENDPOINT", url)
+        monkeypatch.setenv("HF_TOKEN", "hf_fake_loopback_token")
+        monkeypatch.setenv("NO_PROXY", "127.0.0.1")
+        monkeypatch.setattr(constants, "ENDPOINT", url)
+        monkeypatch.setattr(
+            constants, "HUGGINGFACE_CO_URL_TEMPLATE", url + "/{repo_id}/resolve/{revision}/{filename}"
+        )
+        monkeypatch.setattr(constants, "HF_HUB_DISABLE_XET", True)
+        monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
+        monkeypatch.setattr(hf_api.api, "endpoint", url)  # module-level HfApi used by RepoCard.push_to_hub
+        # the client fetches {ENDPOINT}/api/agent-harnesses and caches it under HF_HOME: keep it in tmp
+        harnesses = tmp_path_factory.mktemp("hf_home") / ".agent_harnesses.json"
+        monkeypatch.setattr(constants, "AGENT_HARNESSES_PATH", str(harnesses), raising=False)
+        yield server
+    finally:
+        server.stop()
+
+
+@pytest.fixture(scope="session")
+def one_line_error():
+    """``check(err, prog, *fragments)``: stderr ends with one ``prog...: error: ...`` line holding
+    every fragment, and holds no traceback; returns that line."""
+
+    def check(err: str, prog: str, *fragments: str) -> str:
+        assert "Traceback" not in err, err
+        lines = [line for line in err.splitlines() if line.strip()]
+        assert lines, "nothing on stderr"
+        last = lines[-1]
+        assert last.startswith(prog) and ": error: " in last, err
+        for fragment in fragments:
+            assert fragment in last, (fragment, last)
+        return last
+
+    return check

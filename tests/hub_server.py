@@ -76,6 +76,7 @@ class FakeHub:
         self.requests: list[tuple[str, str]] = []
         self.lock = threading.Lock()
         self.fail_downloads_under: str | None = None  # GET of files under this prefix fails
+        self.authorizations: list[str] = []  # the Authorization header of each request
         hub = self
 
         class Handler(BaseHTTPRequestHandler):
@@ -85,6 +86,7 @@ class FakeHub:
                 pass
 
             def _handle(self, method: str) -> None:
+                hub.authorizations.append(self.headers.get("Authorization", ""))
                 length = int(self.headers.get("Content-Length") or 0)
                 body = self.rfile.read(length) if length else b""
                 try:

@@ -10,7 +10,6 @@ import fsspec
 import numpy as np
 import pytest
 import torch
-from huggingface_hub import constants, hf_api
 from huggingface_hub.errors import EntryNotFoundError
 from lerobot.datasets.lerobot_dataset import CODEBASE_VERSION, LeRobotDataset
 
@@ -50,30 +49,6 @@ def dataset_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ds.finalize()
     (root / "meta" / "repadapt_tasks.json").write_text(json.dumps(REPADAPT_TASKS))
     return root
-
-
-@pytest.fixture
-def fake_hub(monkeypatch: pytest.MonkeyPatch, tmp_path_factory: pytest.TempPathFactory):
-    """Point the real huggingface_hub client at a loopback fake Hub, with xet off."""
-    server = FakeHub().start()
-    try:
-        url = server.url
-        monkeypatch.setenv("HF_ENDPOINT", url)
-        monkeypatch.setenv("HF_TOKEN", "hf_fake_loopback_token")
-        monkeypatch.setenv("NO_PROXY", "127.0.0.1")
-        monkeypatch.setattr(constants, "ENDPOINT", url)
-        monkeypatch.setattr(
-            constants, "HUGGINGFACE_CO_URL_TEMPLATE", url + "/{repo_id}/resolve/{revision}/{filename}"
-        )
-        monkeypatch.setattr(constants, "HF_HUB_DISABLE_XET", True)
-        monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
-        monkeypatch.setattr(hf_api.api, "endpoint", url)  # module-level HfApi used by RepoCard.push_to_hub
-        # the client fetches {ENDPOINT}/api/agent-harnesses and caches it under HF_HOME: keep it in tmp
-        harnesses = tmp_path_factory.mktemp("hf_home") / ".agent_harnesses.json"
-        monkeypatch.setattr(constants, "AGENT_HARNESSES_PATH", str(harnesses), raising=False)
-        yield server
-    finally:
-        server.stop()
 
 
 def assert_same_dataset(a_root: Path, b_root: Path) -> None:

@@ -104,7 +104,7 @@ def test_truncated_parquet_names_the_dataset(recorded, tmp_path, capsys):
     (parquet,) = broken.glob("data/*/*.parquet")
     parquet.write_bytes(parquet.read_bytes()[: parquet.stat().st_size // 2])
     assert main(["info", "--repo_id=local/p", f"--root={broken}"]) == 1
-    assert f"cannot read the LeRobot dataset at {broken}" in capsys.readouterr().err
+    assert f"{parquet} is not a readable parquet file (truncated or corrupt?)" in capsys.readouterr().err
 
 
 def test_cli_record_info_and_merge_end_to_end(tmp_path):

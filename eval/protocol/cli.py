@@ -13,33 +13,35 @@ import sys
 import draccus
 
 from eval.protocol.config import ExperimentConfig
+from policies.repadapt.cli_errors import parse_flags, run_cli
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Console entry point; 0, 2 for a bad flag, 1 for a failed run, 130 on Ctrl-C."""
     argv = sys.argv[1:] if argv is None else argv
-    try:
-        cfg = draccus.parse(config_class=ExperimentConfig, args=argv, prog="repadapt-experiment")
-    except Exception as err:  # draccus wraps the config's own ValueError: report the root cause
-        while err.__cause__ is not None:
-            err = err.__cause__
-        print(f"repadapt-experiment: error: {err}", file=sys.stderr)
-        return 2
-    import datasets
 
-    from eval.protocol.runner import run_experiment
+    def body() -> None:
+        cfg = parse_flags(
+            lambda: draccus.parse(config_class=ExperimentConfig, args=argv, prog="repadapt-experiment")
+        )
+        import datasets
 
-    datasets.disable_progress_bars()
-    logging.getLogger("lerobot").setLevel(logging.ERROR)
-    try:
+        from eval.protocol.runner import run_experiment
+
+        datasets.disable_progress_bars()
+        logging.getLogger("lerobot").setLevel(logging.ERROR)
         results = run_experiment(cfg)
-    except (RuntimeError, ValueError, FileNotFoundError, FileExistsError) as err:
-        print(f"repadapt-experiment: error: {err}", file=sys.stderr)
-        return 1
-    print(
-        f"repadapt-experiment: {cfg.pair_name} done in {results['this_run']['wall_s']:.0f} s; "
-        f"report: {cfg.output_dir}/report.md"
+        print(
+            f"repadapt-experiment: {cfg.pair_name} done in {results['this_run']['wall_s']:.0f} s; "
+            f"report: {cfg.output_dir}/report.md"
+        )
+
+    return run_cli(
+        "repadapt-experiment",
+        body,
+        errors=(RuntimeError, ValueError, OSError),
+        interrupted="; run the same command again to resume",
     )
-    return 0
 
 
 if __name__ == "__main__":

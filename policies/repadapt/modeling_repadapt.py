@@ -36,6 +36,7 @@ from .algorithms import (
     algorithm2_target_step,
 )
 from .configuration_repadapt import RepAdaptConfig
+from .dataset_checks import check_dataset, check_task_specs_fit
 from .networks import RepAdaptNetworks, pad_state_dict_to
 from .task_spec import TaskSpec, read_task_specs
 
@@ -130,9 +131,11 @@ class RepAdaptPolicy(PreTrainedPolicy):
         super().__init__(config)
         del dataset_stats
         if dataset_meta is not None:
+            check_dataset(dataset_meta.root)  # done already (and not redone) under repadapt-train
             specs = read_task_specs(dataset_meta.root)
             tasks = dataset_meta.tasks
             names = list(tasks.index) if tasks is not None else list(specs)
+            check_task_specs_fit(dataset_meta.root, specs, dataset_meta.features, names)
             add_dataset_tasks(config, specs, names)
             if OBS_STATE in dataset_meta.features:
                 shape = tuple(dataset_meta.features[OBS_STATE]["shape"])
@@ -250,6 +253,11 @@ class RepAdaptPolicy(PreTrainedPolicy):
         return raw[:, : int(self.action_dims[ids].max())]
 
     def _step_batch(self, batch: dict[str, Any]) -> StepBatch:
+        """A LeRobot batch as the objectives see it: normalised, padded, with masks and task ids.
+
+        Row by row, so ``repadapt-train`` runs it once on all frames and indexes the result per
+        step (the same values as normalising each batch).
+        """
         state = _as_2d(batch[OBS_STATE])
         ids = self.task_ids(batch.get("task"), state.shape[0], state.shape[-1])
         state, state_mask = self.normalize_state(state, ids)
@@ -264,15 +272,16 @@ class RepAdaptPolicy(PreTrainedPolicy):
     def reset(self) -> None:
         """Nothing to clear: the policy acts on the current state only."""
 
-    def forward(self, batch: dict[str, Any]) -> tuple[Tensor, dict[str, float]]:
+    def forward(self, batch: dict[str, Any] | StepBatch) -> tuple[Tensor, dict[str, float]]:
         """One training iteration: Algorithm 1 (no target tasks) or Algorithm 2 (adaptation).
 
-        In adaptation each call draws the branch (review with probability ``review_prob``) from
+        ``batch`` is LeRobot's batch, or one already normalised by :meth:`_step_batch`. In
+        adaptation each call draws the branch (review with probability ``review_prob``) from
         the global torch RNG. Logs loss_E, loss_G, loss_D, loss_bc, d_accuracy, and in
         adaptation branch (1 review, 0 target).
         """
         cfg = self.config
-        step_batch = self._step_batch(batch)
+        step_batch = batch if isinstance(batch, StepBatch) else self._step_batch(batch)
         logs: dict[str, float] = {}
         weights = LossWeights(cfg.contrastive_weight, cfg.adversarial_weight, cfg.bc_weight)
         if not cfg.target_tasks:

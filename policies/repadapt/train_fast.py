@@ -69,7 +69,9 @@ from .checkpointing import (
     holds_no_checkpoint,
     write_checkpoint_atomically,
 )
+from .cli_errors import USER_ERRORS, parse_flags, run_cli
 from .configuration_repadapt import RepAdaptConfig
+from .dataset_checks import check_dataset
 
 logger = logging.getLogger(__name__)
 
@@ -158,6 +160,34 @@ def _check_supported(cfg: TrainPipelineConfig) -> None:
         )
     if cfg.wandb.enable:
         logger.warning("repadapt-train does not log to Weights & Biases; --wandb.enable is ignored")
+    for flag in ("batch_size", "steps"):
+        if getattr(cfg, flag) < 1:
+            raise ValueError(f"--{flag} must be >= 1, got {getattr(cfg, flag)}")
+
+
+def _load_dataset(cfg: TrainPipelineConfig) -> LeRobotDataset:
+    """LeRobot's dataset, checked (:mod:`.dataset_checks`) before its frames are read.
+
+    A local ``--dataset.root`` holding a dataset is checked before LeRobot opens it: LeRobot would
+    try to fetch a missing file from the Hub and fail far from the cause.
+    """
+    root = Path(cfg.dataset.root) if cfg.dataset.root else None
+    if root is not None and any((root / part).exists() for part in ("meta", "data")):
+        check_dataset(root)
+    try:
+        dataset = LeRobotDataset(
+            cfg.dataset.repo_id,
+            root=cfg.dataset.root,
+            episodes=cfg.dataset.episodes,
+            revision=cfg.dataset.revision,
+        )
+    except OSError as err:  # the Hub, for a root that holds no dataset
+        where = f"--dataset.root={root} holds no dataset and " if root is not None else ""
+        raise FileNotFoundError(
+            f"{where}--dataset.repo_id={cfg.dataset.repo_id} could not be fetched: {err}"
+        ) from None
+    check_dataset(dataset.root)
+    return dataset
 
 
 def _make_processors(cfg: TrainPipelineConfig, policy, dataset: LeRobotDataset):
@@ -231,12 +261,7 @@ def train(cfg: TrainPipelineConfig) -> Path:
         set_seed(cfg.seed)
     device = torch.device(cfg.policy.device)
 
-    dataset = LeRobotDataset(
-        cfg.dataset.repo_id,
-        root=cfg.dataset.root,
-        episodes=cfg.dataset.episodes,
-        revision=cfg.dataset.revision,
-    )
+    dataset = _load_dataset(cfg)
     data = load_in_memory(dataset, device)
     policy = make_policy(cfg=cfg.policy, ds_meta=dataset.meta, rename_map=cfg.rename_map)
     preprocessor, postprocessor = _make_processors(cfg, policy, dataset)
@@ -317,15 +342,23 @@ def _train_cli(cfg: TrainPipelineConfig) -> Path:
     return train(cfg)
 
 
+@parser.wrap()
+def _parse_cli(cfg: TrainPipelineConfig) -> TrainPipelineConfig:
+    return cfg
+
+
 def main() -> None:
     """Console entry point ``repadapt-train`` (same flags as ``lerobot-train``)."""
     init_logging()
     register_third_party_plugins()
-    try:
-        _train_cli()
-    except NonFiniteLossError as err:
-        print(f"repadapt-train: error: {err}", file=sys.stderr)
-        sys.exit(1)
+    code = run_cli(
+        "repadapt-train",
+        lambda: train(parse_flags(_parse_cli)),
+        errors=(*USER_ERRORS, NonFiniteLossError),
+        interrupted="; checkpoints already written are kept",
+    )
+    if code:
+        sys.exit(code)
 
 
 if __name__ == "__main__":
