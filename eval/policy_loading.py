@@ -5,6 +5,12 @@ checkpoint as ``lerobot-eval`` does (config type -> policy class -> ``from_pretr
 checkpoint's own pre/post processors through ``make_pre_post_processors``). An in-memory
 ``PreTrainedPolicy`` or :class:`EvalPolicy` is accepted too. Every failure to load, or a policy
 that does not fit the task, is an :class:`EvalInputError` naming the flag or path.
+
+A repadapt policy on the CPU whose processors change nothing (its own pipelines: IDENTITY
+normalisation, CPU device) acts through :class:`~policies.repadapt.inference.RepAdaptInference`,
+a numpy copy of ``select_action`` (same actions to float32 rounding, several times faster at the
+batch sizes of evaluation; ``benchmarks/RESULTS.md``, "Evaluation speed"). Every other policy goes
+through its LeRobot processors and ``select_action``.
 """
 
 from __future__ import annotations
@@ -52,6 +58,16 @@ class EvalPolicy(ABC):
         """Env seeds of ``task`` that the policy's demonstrations were recorded with."""
         return set()
 
+    def worker_actor(self, task: str) -> Any | None:
+        """A picklable, torch-free, stateless stand-in for :meth:`act` on ``task``, or None.
+
+        An object with ``act(states (k, D)) -> (k, A)`` giving the actions :meth:`act` gives (and
+        optionally ``reset()``, called before every batch); vector envs then run whole episodes in
+        their worker processes (:meth:`eval.env_groups.EnvGroup.run_episodes`). None (the
+        default) keeps every action in this process, one batched :meth:`act` per step.
+        """
+        return None
+
     def check_task(self, task: Task) -> None:  # noqa: B027 (optional hook)
         """Raise :class:`EvalInputError` if the policy cannot act in ``task``."""
 
@@ -83,6 +99,9 @@ class ExpertPolicy(EvalPolicy):
 
     def act(self, states: np.ndarray, task: str) -> np.ndarray:
         return self.expert.act(np.asarray(states).reshape(len(states), -1)).reshape(len(states), -1)
+
+    def worker_actor(self, task: str):
+        return self.expert  # an Expert is numpy only, picklable, and acts on (k, D) batches
 
     def check_task(self, task: Task) -> None:
         if (task.state_dim, task.action_dim) != (self.task.state_dim, self.task.action_dim):
@@ -122,6 +141,7 @@ class LeRobotPolicy(EvalPolicy):
             self.device = next(policy.parameters()).device
         except StopIteration:
             self.device = torch.device("cpu")
+        self.inference = numpy_inference(policy, preprocessor, postprocessor, self.device)
 
     def reset(self) -> None:
         self.policy.reset()
@@ -161,9 +181,18 @@ class LeRobotPolicy(EvalPolicy):
                 f"{list(self.config.input_features or {})}): it cannot act on --task={task.name}'s state"
             )
 
+    def worker_actor(self, task: str):
+        if self.inference is None or type(self).act is not LeRobotPolicy.act:
+            return None  # a subclass that changes act (e.g. pads states) must act here
+        from policies.repadapt.inference import TaskActor
+
+        return TaskActor(self.inference, task)
+
     def act(self, states: np.ndarray, task: str) -> np.ndarray:
-        torch = self.torch
         n = len(states)
+        if self.inference is not None:
+            return self.inference.act(np.asarray(states).reshape(n, -1), task)
+        torch = self.torch
         state = torch.tensor(np.asarray(states).reshape(n, -1), dtype=torch.float32)  # copied: queues keep it
         batch: dict[str, Any] = {STATE_KEY: state, "task": [task] * n}
         if self.wants_env_state:
@@ -178,6 +207,8 @@ class LeRobotPolicy(EvalPolicy):
         embed = getattr(self.policy, "embed", None)
         if not callable(embed):
             return None
+        if self.inference is not None:
+            return self.inference.embed(np.asarray(states).reshape(len(states), -1), task)
         torch = self.torch
         state = torch.as_tensor(np.asarray(states, dtype=np.float32).reshape(len(states), -1))
         with torch.inference_mode():
@@ -188,6 +219,54 @@ class LeRobotPolicy(EvalPolicy):
         if self.task_specs is None or task not in self.task_specs:
             return set()
         return {int(s) for s in self.task_specs[task].seeds}
+
+
+def _identity_processors(preprocessor, postprocessor) -> bool:
+    """Whether both pipelines are LeRobot's defaults doing nothing to 2-D CPU float32 batches.
+
+    Rename with an empty map, batch dim (a no-op on batched states), CPU device with no dtype
+    change, and (un)normalisers whose every feature's mode is IDENTITY: what
+    ``make_repadapt_pre_post_processors`` builds. Anything else (another step, real statistics
+    in use, another device) needs LeRobot's own path.
+    """
+    from lerobot.configs.types import NormalizationMode
+
+    def trivial(step) -> bool:
+        name = type(step).__name__
+        if name == "RenameObservationsProcessorStep":
+            return not step.rename_map
+        if name == "AddBatchDimensionProcessorStep":
+            return True
+        if name == "DeviceProcessorStep":
+            return str(step.device) == "cpu" and step.float_dtype in (None, "float32")
+        if name in ("NormalizerProcessorStep", "UnnormalizerProcessorStep"):
+            modes = [step.norm_map.get(f.type, NormalizationMode.IDENTITY) for f in step.features.values()]
+            return all(mode == NormalizationMode.IDENTITY for mode in modes)
+        return False
+
+    steps = [*getattr(preprocessor, "steps", [None]), *getattr(postprocessor, "steps", [None])]
+    return all(step is not None and trivial(step) for step in steps)
+
+
+def numpy_inference(policy, preprocessor, postprocessor, device):
+    """The numpy copy of a repadapt policy's ``select_action`` when it is exact, else None.
+
+    Only for a :class:`RepAdaptPolicy` itself (not a subclass) on the CPU with processors that
+    change nothing (:func:`_identity_processors`).
+    """
+    from policies.repadapt.inference import RepAdaptInference, UnsupportedNetwork
+    from policies.repadapt.modeling_repadapt import RepAdaptPolicy
+
+    if type(policy) is not RepAdaptPolicy or str(device) != "cpu":
+        return None
+    if not _identity_processors(preprocessor, postprocessor):
+        logger.info("repadapt policy with non-trivial processors: acting through LeRobot's select_action")
+        return None
+    try:
+        return RepAdaptInference.from_policy(policy)
+    except UnsupportedNetwork as err:
+        logger.info(f"repadapt policy acts through select_action: {err}")
+        return None
 
 
 def resolve_checkpoint_dir(path: str | Path) -> Path:
