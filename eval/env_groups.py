@@ -9,6 +9,12 @@ trips a step, with ``W`` at most the number of cores. A batch of 1 runs in-proce
 An :class:`EnvGroup` never ends from the vector env's point of view (no autoreset ever fires):
 each of its envs reports its own reward, end and success in ``info``, and a finished env is
 left alone (no simulation) until the next batch starts.
+
+When the policy has a picklable, torch-free stand-in (``EvalPolicy.worker_actor``: the experts,
+repadapt's numpy inference), each group runs its episodes to their end by itself
+(:meth:`EnvGroup.run_episodes`, one ``call`` per worker and batch): no pipe message, pickling or
+main-process work per step, and the policy's cost is spread over the workers. Other policies act
+in the main process, one ``step`` of the vector env at a time.
 """
 
 from __future__ import annotations
@@ -20,16 +26,19 @@ import os
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector.utils import batch_space
+from threadpoolctl import threadpool_limits
 
 from dataset_tools.tasks import Task, get_task
 from eval.simulators import make_task_env
 
 SEEDS_OPTION = "episode_seeds"
-FAMILY_MODULES = {
-    "classic": "gymnasium.envs.classic_control",
-    "metaworld": "metaworld",
-    "adroit": "gymnasium_robotics",
+STEP_SLACK = 5  # steps past the time limit after which a batch that has not ended is a bug
+FAMILY_MODULES = {  # the simulator and the expert of each family
+    "classic": ["gymnasium.envs.classic_control", "dataset_tools.experts.classic"],
+    "metaworld": ["metaworld", "dataset_tools.experts.metaworld_expert"],
+    "adroit": ["gymnasium_robotics", "dataset_tools.experts.dapg"],
 }
+WORKER_MODULES = ["threadpoolctl", "policies.repadapt.inference"]  # what worker actors unpickle into
 
 
 class EnvGroup(gym.Env):
@@ -41,7 +50,11 @@ class EnvGroup(gym.Env):
     (k,) arrays. The reward returned is 0 and the group never terminates.
     """
 
-    def __init__(self, task_name: str, size: int, group_index: int = 0):
+    def __init__(self, task_name: str, size: int, group_index: int = 0, in_worker: bool = False):
+        if in_worker:
+            # One BLAS thread per worker: the workers already fill the cores, and OpenBLAS threads
+            # on an actor's small matrices cost far more than they save (10x at 32 rows).
+            threadpool_limits(1)
         self.task = get_task(task_name)
         self.envs = [make_task_env(task_name) for _ in range(size)]
         self.offset = group_index * size
@@ -51,6 +64,7 @@ class EnvGroup(gym.Env):
         self._obs = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
         self._running = np.zeros(size, dtype=bool)
         self._success = np.zeros(size, dtype=bool)
+        self._actor = None
 
     def _info(self, rewards: np.ndarray, dones: np.ndarray) -> dict:
         return {"rewards": rewards, "dones": dones, "is_success": self._success.copy()}
@@ -79,6 +93,49 @@ class EnvGroup(gym.Env):
                 self._running[i] = False
         return self._obs.copy(), 0.0, False, False, self._info(rewards, ~self._running)
 
+    def set_actor(self, actor) -> None:
+        """The policy stand-in (``act(states (k, D)) -> (k, A)``) that :meth:`run_episodes` uses."""
+        self._actor = actor
+
+    def run_episodes(self, seeds, max_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Run this group's slice of ``seeds`` (as in :meth:`reset`) to the end, acting with the actor.
+
+        The loop of ``eval.vector_rollout.run_batch``, here: one ``act`` on all ``k`` states a step,
+        then each running env steps; a return counts rewards up to the episode's end. Returns
+        (k,) returns, lengths, successes, and the envs still running after ``max_steps +
+        STEP_SLACK`` steps (a bug in the task's time limit).
+        """
+        if self._actor is None:
+            raise RuntimeError("run_episodes needs set_actor first")
+        size = len(self.envs)
+        self.reset(options={SEEDS_OPTION: seeds})
+        reset = getattr(self._actor, "reset", None)
+        if callable(reset):
+            reset()
+        act, envs, states = self._actor.act, self.envs, self._obs
+        # Python numbers in the loop (numpy scalars cost more per step); float(reward) + a float is
+        # the float64 sum run_batch makes.
+        returns, lengths, success = [0.0] * size, [0] * size, [False] * size
+        running = [i for i in range(size) if self._running[i]]
+        for _ in range(max_steps + STEP_SLACK):
+            if not running:
+                break
+            actions = act(states)
+            still = []
+            for i in running:
+                obs, reward, terminated, truncated, info = envs[i].step(actions[i])
+                states[i] = obs
+                returns[i] += float(reward)
+                lengths[i] += 1
+                success[i] = success[i] or bool(info["is_success"])
+                if not (terminated or truncated):
+                    still.append(i)
+            running = still
+        self._running[:] = False
+        self._running[running] = True
+        self._success[:] = success
+        return np.array(returns), np.array(lengths), self._success.copy(), self._running.copy()
+
     def close(self):
         for env in self.envs:
             env.close()
@@ -98,7 +155,7 @@ def preload_forkserver(task: Task) -> None:
 
     Takes effect only before this process's forkserver starts; later it is a no-op.
     """
-    modules = ["__main__", __name__, FAMILY_MODULES[task.family]]
+    modules = ["__main__", __name__, *FAMILY_MODULES[task.family], *WORKER_MODULES]
     multiprocessing.get_context("forkserver").set_forkserver_preload(modules)
 
 
@@ -114,7 +171,9 @@ class BatchedEpisodes:
         self.workers = n_workers
         self.batch_size = num_envs  # episodes run at once; the layout may hold a spare env or two
         self.num_envs = max(n_workers, 1) * per_worker
-        fns = [(lambda g=g: EnvGroup(task_name, per_worker, g)) for g in range(max(n_workers, 1))]
+        self.actor = None
+        workers_on = n_workers > 0
+        fns = [(lambda g=g: EnvGroup(task_name, per_worker, g, workers_on)) for g in range(max(n_workers, 1))]
         if n_workers == 0:
             self.vec = gym.vector.SyncVectorEnv(fns, copy=False)
         else:
@@ -127,6 +186,22 @@ class BatchedEpisodes:
         padded = [*seeds, *([None] * (self.num_envs - len(seeds)))]
         obs, _ = self.vec.reset(options={SEEDS_OPTION: padded})
         return obs.reshape(self.num_envs, -1)
+
+    def use_actor(self, actor) -> None:
+        """Hand every group the policy stand-in of ``EvalPolicy.worker_actor`` (pickled once), or
+        None to act in this process through :meth:`start` and :meth:`step`."""
+        if actor is not self.actor:
+            self.vec.call("set_actor", actor)
+            self.actor = actor
+
+    def run(self, seeds: list[int], max_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One episode per seed, each group running its own to the end with the actor.
+
+        (N,) returns, lengths, successes and still-running flags (see :meth:`EnvGroup.run_episodes`).
+        """
+        padded = [*seeds, *([None] * (self.num_envs - len(seeds)))]
+        parts = self.vec.call("run_episodes", padded, max_steps)
+        return tuple(np.concatenate([part[j] for part in parts]) for j in range(4))
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(N, A) actions -> (N, D) observations, (N,) rewards, ends and successes so far."""

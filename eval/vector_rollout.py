@@ -4,6 +4,10 @@ Each batch starts together (``policy.reset()`` once, so policies with action que
 observation histories see aligned episodes) and runs until its last episode ends. Envs whose
 episode has ended are not simulated any more; their rewards after the end are not counted. When
 the last batch is short, the spare envs stay idle.
+
+A policy with a worker stand-in (``EvalPolicy.worker_actor``) runs inside the vector env's
+workers, each group of envs to its episodes' end (:meth:`eval.env_groups.EnvGroup.run_episodes`,
+the same loop); any other policy acts here, one batched ``act`` per step.
 """
 
 from __future__ import annotations
@@ -12,11 +16,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from eval.env_groups import BatchedEpisodes
+from eval.env_groups import STEP_SLACK, BatchedEpisodes
 from eval.metrics import EpisodeResult
 from eval.policy_loading import EvalPolicy
-
-STEP_SLACK = 5  # steps past the time limit after which a batch that has not ended is a bug
 
 
 def run_batch(
@@ -24,8 +26,13 @@ def run_batch(
 ) -> list[EpisodeResult]:
     """One batch: ``len(seeds) <= envs.num_envs`` episodes started together and run to their end."""
     n = len(seeds)
-    obs = envs.start(seeds)
     policy.reset()
+    if envs.actor is not None:
+        returns, lengths, success, running = envs.run(seeds, max_steps)
+        if running.any():
+            raise RuntimeError(f"episodes of seeds {np.asarray(seeds)[running[:n]]} did not end")
+        return [EpisodeResult(seeds[i], returns[i], bool(success[i]), int(lengths[i])) for i in range(n)]
+    obs = envs.start(seeds)
     running = np.zeros(envs.num_envs, dtype=bool)
     running[:n] = True
     returns = np.zeros(envs.num_envs)
@@ -54,6 +61,7 @@ def run_vector_episodes(
     on_batch: Callable[[list[EpisodeResult]], None] | None = None,
 ) -> list[EpisodeResult]:
     """All ``seeds``, ``envs.batch_size`` at a time; results in the order of ``seeds``."""
+    envs.use_actor(policy.worker_actor(task))
     results: list[EpisodeResult] = []
     for start in range(0, len(seeds), envs.batch_size):
         batch = run_batch(envs, policy, task, seeds[start : start + envs.batch_size], max_steps)

@@ -16,9 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from dataset_tools.experts.base import Expert
+
+# torch is imported only to read the original pickles: a DapgExpert is numpy only, so evaluation
+# workers can unpickle one without importing torch.
 
 EXPERT_DIR_ENV = "REPADAPT_EXPERT_DIR"
 SOURCE_HINT = (
@@ -50,7 +52,21 @@ def _restricted_getattr(obj, name: str):
 
 
 def _load_storage_from_bytes(data: bytes):
+    import torch
+
     return torch.load(io.BytesIO(data), weights_only=True)
+
+
+def _rebuild_tensor_v2(*args):
+    import torch
+
+    return torch._utils._rebuild_tensor_v2(*args)
+
+
+def _rebuild_parameter(*args):
+    import torch
+
+    return torch._utils._rebuild_parameter(*args)
 
 
 def _placeholder(*args, **kwargs):
@@ -70,8 +86,8 @@ _ALLOWED = {
     ("torch._C", "_VariableFunctions"): _TorchFunctions,
     ("builtins", "getattr"): _restricted_getattr,
     ("torch.storage", "_load_from_bytes"): _load_storage_from_bytes,
-    ("torch._utils", "_rebuild_tensor_v2"): torch._utils._rebuild_tensor_v2,
-    ("torch._utils", "_rebuild_parameter"): torch._utils._rebuild_parameter,
+    ("torch._utils", "_rebuild_tensor_v2"): _rebuild_tensor_v2,
+    ("torch._utils", "_rebuild_parameter"): _rebuild_parameter,
     ("collections", "OrderedDict"): __import__("collections").OrderedDict,
     ("numpy", "ndarray"): np.ndarray,
     ("numpy", "dtype"): np.dtype,
@@ -112,7 +128,7 @@ class DapgWeights:
 
 
 def _as_numpy(value) -> np.ndarray:
-    if isinstance(value, torch.Tensor):
+    if type(value).__module__.startswith("torch"):  # a tensor or parameter of the pickle
         return value.detach().cpu().numpy().astype(np.float64)
     return np.asarray(value, dtype=np.float64)
 
