@@ -272,11 +272,15 @@ def _step_and_grads(nets, run):
     return losses, {name: p.grad.clone() for name, p in nets.named_parameters() if p.grad is not None}
 
 
+@pytest.mark.parametrize("autocast", [False, True], ids=["float32", "bf16-autocast"])
 @pytest.mark.parametrize("use_state", [False, True])
 @pytest.mark.parametrize("algorithm", ["algorithm1", "review", "target"])
-def test_shared_discriminator_call_gives_the_same_bits_as_three_forwards(monkeypatch, use_state, algorithm):
+def test_shared_discriminator_call_gives_the_same_bits_as_three_forwards(
+    monkeypatch, use_state, algorithm, autocast
+):
     """One D forward on G's action with routed gradients equals the separate calls exactly: the
-    same losses and the same gradient of every parameter, at the policy's real sizes."""
+    same losses and the same gradient of every parameter, at the policy's real sizes (and under
+    the bfloat16 autocast of ``--policy.use_amp``)."""
     import policies.repadapt.algorithms as algorithms
 
     torch.manual_seed(0)
@@ -284,10 +288,11 @@ def test_shared_discriminator_call_gives_the_same_bits_as_three_forwards(monkeyp
     batch, is_source = two_task_batch(160, 96)
 
     def run():
-        if algorithm == "algorithm1":
-            return algorithm1_step(nets, batch.select(is_source), 1.0, 1.0)
-        step = algorithm2_review_step if algorithm == "review" else algorithm2_target_step
-        return step(nets, batch, is_source, 1.0, 1.0, True)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            if algorithm == "algorithm1":
+                return algorithm1_step(nets, batch.select(is_source), 1.0, 1.0)
+            step = algorithm2_review_step if algorithm == "review" else algorithm2_target_step
+            return step(nets, batch, is_source, 1.0, 1.0, True)
 
     shared, shared_grads = _step_and_grads(nets, run)
     monkeypatch.setattr(algorithms, "adversarial_losses", reference_adversarial_losses)
@@ -296,7 +301,10 @@ def test_shared_discriminator_call_gives_the_same_bits_as_three_forwards(monkeyp
         assert torch.equal(getattr(shared, field), getattr(reference, field)), field
     assert shared_grads.keys() == reference_grads.keys() == dict(nets.named_parameters()).keys()
     for name, grad in shared_grads.items():
-        assert torch.equal(grad, reference_grads[name]), name
+        if not autocast:
+            assert torch.equal(grad, reference_grads[name]), name
+        else:  # D's two gradients add up in float32 here, in bfloat16 at autocast's cached weight cast there
+            torch.testing.assert_close(grad, reference_grads[name], rtol=2e-2, atol=1e-4, msg=name)
 
 
 def test_shared_discriminator_call_without_grad_and_with_a_frozen_discriminator():

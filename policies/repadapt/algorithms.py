@@ -289,8 +289,8 @@ def algorithm1_step(
         with torch.no_grad():
             z_noisy = nets.encoder(noisy_state_copy(batch.state, batch.state_mask, noise_std))
         loss_e = contrastive_loss(z, z_noisy, True)
-        different = batch.task_ids[:, None] != batch.task_ids[None, :]
-        if bool(different.any()):
+        if len(batch) and bool((batch.task_ids != batch.task_ids[0]).any()):  # several tasks: joint
+            different = batch.task_ids[:, None] != batch.task_ids[None, :]
             loss_e = loss_e + contrastive_loss(z, z, False, pair_mask=different, all_pairs=True)
     _, loss_d, loss_g, bc, accuracy = _imitation_terms(nets, batch, z, bool(weights.adversarial))
     total = _weighted_total(weights, loss_e, loss_g, loss_d, bc)

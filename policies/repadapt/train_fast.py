@@ -13,8 +13,10 @@ Sampling matches lerobot-train's in kind: every epoch is a fresh random permutat
 frames, cut into batches of ``batch_size`` (the last one may be smaller). It is seeded by
 ``--seed``: the same seed gives the same weights. Batches hold exactly what LeRobot's
 preprocessor would give this policy (its normalisation is IDENTITY), so the preprocessor is
-built and saved with the checkpoint but not run per step. Adam runs PyTorch's fused kernel
-(the same update as lerobot-train's, computed in fewer operations).
+built and saved with the checkpoint but not run per step; the policy's own normalisation runs
+once on all frames at load (the same values as per batch). ``--policy.use_amp=true`` runs the
+forward pass under bfloat16 autocast, as lerobot-train does (opt-in; float32 by default). Adam
+runs PyTorch's fused kernel (the same update as lerobot-train's, computed in fewer operations).
 
 Faults (issue 7): a checkpoint is written beside its final place and moved in, and ``last`` is
 swapped in one rename (:mod:`.checkpointing`), so a run killed at any moment (SIGKILL included)
@@ -37,6 +39,7 @@ Not supported (rejected with an error): environment evaluation during training
 streaming datasets, delta timestamps. Weights & Biases logging is ignored with a warning.
 """
 
+import contextlib
 import logging
 import math
 import sys
@@ -62,6 +65,7 @@ from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot.utils.random_utils import set_seed
 from lerobot.utils.utils import init_logging
 
+from .algorithms import StepBatch
 from .checkpointing import (
     NonFiniteLossError,
     check_finite_loss,
@@ -88,8 +92,21 @@ class InMemoryDataset:
     def __len__(self) -> int:
         return self.state.shape[0]
 
-    def batch(self, indices: torch.Tensor) -> dict:
-        """The batch lerobot-train would hand this policy for these frame rows."""
+    normalised: StepBatch | None = None  # every frame as the policy's objectives see it, once
+
+    def normalise_for(self, policy) -> None:
+        """Normalise every frame once with ``policy``'s statistics: :meth:`batch` then indexes it.
+
+        The values are those of normalising each batch (the policy does it row by row); a step
+        saves the per-batch task lookup and normalisation.
+        """
+        self.normalised = policy._step_batch(self.batch(torch.arange(len(self), device=self.state.device)))
+
+    def batch(self, indices: torch.Tensor) -> dict | StepBatch:
+        """The batch lerobot-train would hand this policy for these frame rows (or, after
+        :meth:`normalise_for`, its normalised rows, which the policy's ``forward`` also takes)."""
+        if self.normalised is not None:
+            return self.normalised.select(indices)
         task_idx = self.task_index[indices].tolist()
         return {
             OBS_STATE: self.state[indices],
@@ -252,6 +269,16 @@ def _forget_run_killed_before_its_first_checkpoint(cfg: TrainPipelineConfig) -> 
     logger.info(f"repadapt-train: {out} held only the left-overs of a run killed before its first checkpoint")
 
 
+def training_autocast(policy_cfg) -> contextlib.AbstractContextManager:
+    """lerobot-train's mixed precision for the forward pass: with ``--policy.use_amp=true``,
+    ``torch.autocast`` in the device's default autocast dtype (bfloat16 on CPU, as lerobot-train's
+    Accelerator picks it for policies without a ``dtype`` field); otherwise nothing (float32)."""
+    if not getattr(policy_cfg, "use_amp", False):
+        return contextlib.nullcontext()
+    device_type = torch.device(policy_cfg.device).type
+    return torch.autocast(device_type, dtype=torch.get_autocast_dtype(device_type))
+
+
 def train(cfg: TrainPipelineConfig) -> Path:
     """Train a repadapt policy as configured; return the last checkpoint's pretrained_model dir."""
     _forget_run_killed_before_its_first_checkpoint(cfg)
@@ -264,6 +291,7 @@ def train(cfg: TrainPipelineConfig) -> Path:
     dataset = _load_dataset(cfg)
     data = load_in_memory(dataset, device)
     policy = make_policy(cfg=cfg.policy, ds_meta=dataset.meta, rename_map=cfg.rename_map)
+    data.normalise_for(policy)
     preprocessor, postprocessor = _make_processors(cfg, policy, dataset)
     optimizer, scheduler = make_optimizer_and_scheduler(cfg, policy)
     use_fused_adam(optimizer)
@@ -285,7 +313,8 @@ def train(cfg: TrainPipelineConfig) -> Path:
     last_dir: Path | None = None
     while step < cfg.steps:
         batch = data.batch(sampler.next())
-        loss, logs = policy.forward(batch)
+        with training_autocast(cfg.policy):
+            loss, logs = policy.forward(batch)
         loss_value = loss.item()
         check_finite_loss(loss_value, logs, step + 1, Path(cfg.output_dir))
         loss.backward()
