@@ -4,14 +4,11 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 
 import pytest
 
 from eval.protocol.cli import main
 from eval.protocol.config import ExperimentConfig
-from eval.protocol.lock import output_lock
 from eval.protocol.runner import run_experiment
 
 TINY = dict(
@@ -83,27 +80,7 @@ def test_same_command_again_resumes_without_redoing_anything(finished):
     assert again["this_run"]["stages_skipped"] > 10
 
 
-def test_a_second_run_on_the_same_output_is_refused_naming_the_first(tmp_path):
-    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
-    try:
-        (tmp_path / ".lock").write_text(
-            json.dumps({"pid": holder.pid, "host": os.uname().nodename, "started": 0})
-        )
-        with pytest.raises(RuntimeError, match=rf"in use by another repadapt-experiment \(pid {holder.pid}"):
-            with output_lock(tmp_path):
-                pass
-    finally:
-        holder.kill()
-        holder.wait()
-
-
-def test_a_lock_left_by_a_killed_run_is_taken_over(tmp_path):
-    dead = subprocess.Popen([sys.executable, "-c", "pass"])
-    dead.wait()
-    (tmp_path / ".lock").write_text(json.dumps({"pid": dead.pid, "host": os.uname().nodename, "started": 0}))
-    with output_lock(tmp_path):
-        assert json.loads((tmp_path / ".lock").read_text())["pid"] == os.getpid()
-    assert not (tmp_path / ".lock").exists()
+# The output lock (one run per --output_dir, killed holders) is tested in test_faults.py.
 
 
 @pytest.mark.parametrize(

@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+import psutil
 import pytest
 import torch
 from safetensors.torch import load_file
@@ -306,3 +307,182 @@ def test_lerobot_train_killed_after_a_checkpoint_resumes_a_repadapt_run(data, tm
     assert result.returncode == 0, result.stderr[-3000:]
     assert last_step(out) == 60
     assert_complete_checkpoint(out / "checkpoints" / "last")
+
+
+# --- repadapt-experiment -----------------------------------------------------------------------
+
+SMALL = dict(
+    pair="pendulum-cartpole",
+    seeds=[0, 1],
+    source_episodes=2,
+    target_episodes=2,
+    eval_episodes=4,
+    source_steps=40,
+    adapt_steps=40,
+    batch_size=64,
+    curve_every=20,
+    curve_episodes=2,
+    methods=["bc_review"],
+    rerun_episodes=0,
+    eval_batch_size=2,
+    jobs=2,
+)
+# What a stage result holds besides its outcome: where files went (and times, keys ending in _s).
+NOT_OUTCOME = {"checkpoint", "source_root", "target_root", "merged_root", "s_per_epoch"}
+HOLD_LOCK = """
+import sys, time
+from pathlib import Path
+from eval.protocol.lock import output_lock
+try:
+    with output_lock(Path(sys.argv[1])):
+        print("held", flush=True)
+        time.sleep(float(sys.argv[2]))
+except RuntimeError as err:
+    print("refused", err, flush=True)
+"""
+
+
+def cli_flags(cfg: dict) -> list[str]:
+    return [f"--{k}={json.dumps(v) if isinstance(v, list) else v}" for k, v in cfg.items()]
+
+
+def stage_records(out: Path) -> dict[str, tuple[int, bytes]]:
+    """Every finished stage's record: name -> (mtime in ns, content)."""
+    records = out / "stages"
+    if not records.is_dir():
+        return {}
+    return {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in records.glob("*.json")}
+
+
+def gone(proc: psutil.Process) -> bool:
+    try:
+        return proc.status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return True
+
+
+def assert_whole_outputs(out: Path) -> None:
+    """results.json and report.md, where they exist, are complete (written atomically)."""
+    if (out / "results.json").exists():
+        json.loads((out / "results.json").read_text())
+    if (out / "report.md").exists():
+        assert (out / "report.md").read_text().startswith("# repadapt-experiment")
+
+
+def assert_same_outcome(mine: dict, theirs: dict, where: str) -> None:
+    assert mine.keys() == theirs.keys(), where
+    for key, value in theirs.items():
+        if key == "checkpoint":
+            for name in ("model.safetensors",):
+                assert_same_tensors(Path(mine[key]) / name, Path(value) / name)
+        elif isinstance(value, dict):
+            assert_same_outcome(mine[key], value, f"{where}.{key}")
+        elif key not in NOT_OUTCOME and not key.endswith("_s"):
+            assert mine[key] == value, f"{where}.{key}: {mine[key]!r} after kills, {value!r} uninterrupted"
+
+
+def test_experiment_killed_at_random_stages_resumes_without_redoing_or_losing_work(tmp_path, capsys):
+    """SIGKILL ``repadapt-experiment`` (2 seeds in parallel worker processes) 3 times at seeded
+    random stages, start the same command again each time: the workers die with it, finished
+    stages are never redone or rewritten, and the outcome equals an uninterrupted run's."""
+    from eval.protocol.cli import main
+    from eval.protocol.config import ExperimentConfig
+    from eval.protocol.runner import run_experiment
+
+    whole = tmp_path / "whole"
+    run_experiment(
+        ExperimentConfig(output_dir=str(whole), **{**SMALL, "seeds": [0], "jobs": 1}), progress=False
+    )
+
+    out = tmp_path / "killed"
+    command = [str(VENV_BIN / "repadapt-experiment"), *cli_flags(SMALL), f"--output_dir={out}"]
+    rng = random.Random(11)
+    kill_after = sorted(rng.sample(range(1, 12), 3))  # of the 12 stages (2 seeds x 6)
+    before_each_run: list[dict] = []
+    for i, threshold in enumerate(kill_after):
+        before_each_run.append(stage_records(out))
+        delay = rng.uniform(0.0, 0.5)
+        with (tmp_path / f"run{i}.log").open("w") as log:
+            proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=ENV)
+            deadline = time.monotonic() + RUN_TIMEOUT_S
+            while len(stage_records(out)) < threshold and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if i == 0:  # a second run on the same output meanwhile is refused, naming this one
+                assert main([*cli_flags(SMALL), f"--output_dir={out}"]) == 1
+                err = capsys.readouterr().err
+                assert f"is in use by another repadapt-experiment (pid {proc.pid} on " in err, err
+            time.sleep(delay)
+            assert proc.poll() is None, "finished before its kill: " + (tmp_path / f"run{i}.log").read_text()
+            workers = psutil.Process(proc.pid).children(recursive=True)
+            proc.send_signal(signal.SIGKILL)
+            assert proc.wait() == -signal.SIGKILL, (tmp_path / f"run{i}.log").read_text()[-3000:]
+        assert workers, "the seeds ran in worker processes"
+        deadline = time.monotonic() + 15
+        while not all(gone(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert all(gone(w) for w in workers), "worker processes outlived the killed experiment"
+        assert_whole_outputs(out)
+        for earlier in before_each_run:  # nothing finished before was redone or rewritten
+            now = stage_records(out)
+            assert all(now[name] == record for name, record in earlier.items())
+
+    before_last = stage_records(out)
+    result = subprocess.run(command, capture_output=True, text=True, env=ENV, timeout=RUN_TIMEOUT_S)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "repadapt-experiment: pendulum-cartpole done" in result.stdout
+    now = stage_records(out)
+    assert all(now[name] == record for name, record in before_last.items())
+    results = json.loads((out / "results.json").read_text())
+    ran = {f"{name.replace('/', '__')}.json" for name in results["this_run"]["stages_run"]}
+    assert ran == set(now) - set(before_last), "the last run redid finished stages"
+    assert len(now) == 12 and set(results["seeds"]) == {"0", "1"}
+    assert (out / "report.md").read_text().startswith("# repadapt-experiment")
+
+    uninterrupted = json.loads((whole / "results.json").read_text())["seeds"]["0"]
+    assert_same_outcome(results["seeds"]["0"], uninterrupted, "seed0")
+
+
+def hold_lock(out: Path, seconds: float) -> subprocess.Popen:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK, str(out), str(seconds)], stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_second_experiment_on_the_same_output_is_refused_naming_the_first(tmp_path, capsys):
+    from eval.protocol.cli import main
+
+    holder = hold_lock(tmp_path, 60)
+    try:
+        assert main([*cli_flags({**SMALL, "seeds": [0]}), f"--output_dir={tmp_path}"]) == 1
+        err = capsys.readouterr().err
+        assert err.startswith(f"repadapt-experiment: error: --output_dir={tmp_path} is in use by another ")
+        assert f"(pid {holder.pid} on {os.uname().nodename}, started " in err
+        assert not (tmp_path / "settings.json").exists() and not (tmp_path / "stages").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_the_lock_of_a_killed_experiment_is_taken_over(tmp_path):
+    from eval.protocol.lock import output_lock
+
+    holder = hold_lock(tmp_path, 60)
+    holder.send_signal(signal.SIGKILL)
+    holder.wait()
+    assert json.loads((tmp_path / ".lock").read_text())["pid"] == holder.pid  # left behind, not held
+    with output_lock(tmp_path):
+        assert json.loads((tmp_path / ".lock").read_text())["pid"] == os.getpid()
+    assert not (tmp_path / ".lock").exists()
+
+
+def test_of_runs_started_at_once_on_one_output_exactly_one_gets_it(tmp_path):
+    racers = [
+        subprocess.Popen(
+            [sys.executable, "-c", HOLD_LOCK, str(tmp_path), "4"], stdout=subprocess.PIPE, text=True
+        )
+        for _ in range(4)
+    ]
+    outcomes = sorted(p.communicate(timeout=60)[0].split()[0] for p in racers)
+    assert outcomes == ["held", "refused", "refused", "refused"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -377,10 +378,28 @@ def check_same_settings(cfg: ExperimentConfig, out: Path) -> None:
         write_json_atomic(path, mine)
 
 
-def _seed_worker(cfg: ExperimentConfig, seed: int) -> dict[str, Any]:
+def _exit_when_orphaned(parent: int, every_s: float = 0.5) -> None:
+    """End this worker soon after the experiment process that started it is gone (issue 7).
+
+    A killed ``repadapt-experiment`` (SIGKILL too) does not take its spawned workers with it; they
+    would go on running their seed while the same command, started again, runs it too and wipes
+    the stage directories they write. A daemon thread checks the parent pid and exits the worker.
+    """
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every_s)
+        os._exit(3)
+
+    threading.Thread(target=watch, name="exit-when-orphaned", daemon=True).start()
+
+
+def _seed_worker(cfg: ExperimentConfig, seed: int, parent: int) -> dict[str, Any]:
     """One seed in a worker process (its own single-threaded torch, its own stage records)."""
     import datasets
 
+    _exit_when_orphaned(parent)
     datasets.disable_progress_bars()
     logging.getLogger("lerobot").setLevel(logging.ERROR)
     store = StageStore(Path(cfg.output_dir))
@@ -397,7 +416,7 @@ def _run_seeds_in_parallel(cfg: ExperimentConfig, jobs: int, bar: tqdm) -> dict[
 
     results: dict[str, Any] = {}
     with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(_seed_worker, cfg, seed): seed for seed in cfg.seeds}
+        futures = {pool.submit(_seed_worker, cfg, seed, os.getpid()): seed for seed in cfg.seeds}
         for future in as_completed(futures):
             seed = futures[future]
             results[str(seed)] = future.result()
