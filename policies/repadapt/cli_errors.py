@@ -1,4 +1,4 @@
-"""Bad input to any repadapt CLI: one line ``PROG: error: MESSAGE`` on stderr and an exit status, no traceback.
+"""Bad input to any repadapt CLI: one line ``PROG: error: MESSAGE`` on stderr, an exit status, no traceback.
 
 Shared by repadapt-data, repadapt-train, repadapt-eval and repadapt-experiment. It lives here, beside
 repadapt-train, because ``policies`` is the one package every CLI may import (``dataset_tools``
@@ -19,11 +19,9 @@ import io
 import pickle
 import sys
 from collections.abc import Callable
-from typing import TypeVar
 
 from draccus.utils import DecodingError, ParsingError
 
-T = TypeVar("T")
 EXIT_FLAGS = 2
 EXIT_INTERRUPTED = 130
 # Errors that mean bad input or a bad environment (a path, a file, a value), not a bug.
@@ -50,7 +48,7 @@ def _chain(err: BaseException | None) -> list[BaseException]:
 def _flag_message(err: BaseException, captured: str) -> str:
     chain = _chain(err)
     for i, e in enumerate(chain[:-1]):
-        if isinstance(e, ParsingError) and "instantiate" in str(e):
+        if type(e) is ParsingError and "instantiate" in str(e):  # not its subclass DecodingError
             return one_line(chain[i + 1])  # a config's own check, raised in its __post_init__
     decoding = [e for e in chain if isinstance(e, DecodingError)]
     if decoding:
@@ -63,7 +61,7 @@ def _flag_message(err: BaseException, captured: str) -> str:
     return one_line(captured.strip().splitlines()[-1] if captured.strip() else err)
 
 
-def parse_flags(parse: Callable[[], T]) -> T:
+def parse_flags[T](parse: Callable[[], T]) -> T:
     """Run ``parse`` (a draccus or LeRobot parse); raise :class:`FlagError` with one line on failure.
 
     What the parser prints while failing (argparse's usage, LeRobot's "error: ...") is held back;
