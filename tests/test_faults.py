@@ -224,7 +224,9 @@ def test_a_run_killed_before_its_first_checkpoint_starts_over(data, tmp_path, mo
     assert_complete_checkpoint(out / "checkpoints" / "last")
 
 
-def test_an_output_dir_with_a_real_checkpoint_is_still_refused_without_resume(data, tmp_path, monkeypatch):
+def test_an_output_dir_with_a_real_checkpoint_is_still_refused_without_resume(
+    data, tmp_path, monkeypatch, capsys
+):
     out = tmp_path / "run"
     flags = [
         "--policy.type=repadapt",
@@ -234,8 +236,13 @@ def test_an_output_dir_with_a_real_checkpoint_is_still_refused_without_resume(da
         "--batch_size=32",
     ]
     run_in_process(monkeypatch, flags)
-    with pytest.raises(FileExistsError, match="already exists and resume is False"):
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
         run_in_process(monkeypatch, flags)
+    assert exit_info.value.code == 1
+    assert f"repadapt-train: error: Output directory {out} already exists and resume is False" in (
+        capsys.readouterr().err
+    )
     assert_complete_checkpoint(out / "checkpoints" / "last")
 
 
