@@ -124,3 +124,14 @@ def test_a_lambda_sweep_and_the_paper_preset_resume_into_the_same_report(finishe
     assert "## λ sweep" in report and "| 0.5 | 1 |" in report
     assert "| Agent, the paper's losses as written (preset paper) + review |" in report
     assert (out / "lambda_sweep.png").stat().st_size > 1000
+
+
+def test_report_only_writes_the_finished_methods_and_runs_nothing(finished, tmp_path):
+    out, _ = finished
+    more = {**TINY, "methods": [*TINY["methods"], "bc_finetune"], "ablation_seeds": [0], "report_only": True}
+    results = run_experiment(ExperimentConfig(output_dir=str(out), **more), progress=False)
+    assert results["this_run"]["stages_run"] == []
+    assert "bc_finetune" not in results["seeds"]["0"]["methods"]
+    assert "repadapt" in json.loads((out / "results.json").read_text())["seeds"]["0"]["methods"]
+    with pytest.raises(FileNotFoundError, match=r"--report_only: .* holds no experiment"):
+        run_experiment(ExperimentConfig(output_dir=str(tmp_path / "none"), **more), progress=False)

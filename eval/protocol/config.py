@@ -28,7 +28,11 @@ class ExperimentConfig:
         lambdas: extra λ values for the review sweep (section 4.2's trade-off): each adds the
             method ``repadapt_lambda<λ>`` from the agent's source checkpoint; λ = 0 and
             ``review_prob`` are ``repadapt_finetune`` and ``repadapt``.
-        lambda_seeds: the seeds the sweep's methods run on (default: every seed).
+        ablation_seeds: the seeds the ablations (``ABLATIONS``) and the λ sweep's methods run on
+            (default: every seed).
+        report_only: write ``results.json`` and ``report.md`` from the stages finished so far and
+            run nothing (a method with an unfinished stage is left out); works while a run holds
+            the output directory.
         expert_noise: action noise of the experts when recording (fraction of the action range).
         act_steps: lerobot-train steps of each ACT stage (LeRobot's loader is slow: ~5 steps/s).
         ppo_steps: environment steps of each PPO stage (source, then target).
@@ -56,18 +60,19 @@ class ExperimentConfig:
             "repadapt",
             "repadapt_paper",
             "repadapt_finetune",
-            "no_contrastive",
-            "no_adversarial",
             "bc_finetune",
             "bc_review",
             "joint",
             "act_finetune",
             "expert",
             "ppo_finetune",
+            "no_contrastive",
+            "no_adversarial",
         ]
     )
     lambdas: list[float] = field(default_factory=list)
-    lambda_seeds: list[int] | None = None
+    ablation_seeds: list[int] | None = None
+    report_only: bool = False
     expert_noise: float = 0.1
     act_steps: int = 200
     ppo_steps: int = 20_000
@@ -193,6 +198,7 @@ METHODS: dict[str, Method] = {
 
 
 LAMBDA_PREFIX = "repadapt_lambda"
+ABLATIONS = ("no_contrastive", "no_adversarial")
 
 
 def lambda_method_name(lam: float) -> str:
@@ -211,6 +217,11 @@ def get_method(name: str) -> Method:
         if 0.0 <= lam <= 1.0:
             return Method(name, f"Agent + review, λ = {lam:g}", "repadapt", "agent", True, review_prob=lam)
     raise KeyError(name)
+
+
+def is_ablation(name: str) -> bool:
+    """The ablations and the λ sweep's methods (``--ablation_seeds`` picks the seeds they run on)."""
+    return name in ABLATIONS or name.startswith(LAMBDA_PREFIX)
 
 
 def is_method(name: str) -> bool:

@@ -9,6 +9,7 @@ evaluation seeds at ``1000000 + k * 10000`` (and the evaluator refuses demonstra
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -24,7 +25,7 @@ from dataset_tools.record import record_dataset
 from dataset_tools.tasks import get_task
 from eval.evaluate import evaluate
 from eval.protocol import training
-from eval.protocol.config import PRESETS, ExperimentConfig, Method, get_method
+from eval.protocol.config import PRESETS, ExperimentConfig, Method, get_method, is_ablation
 from eval.protocol.stages import StageStore
 
 logger = logging.getLogger(__name__)
@@ -51,6 +52,10 @@ def summary(metrics: dict[str, Any]) -> dict[str, Any]:
     return {k: metrics[k] for k in SUMMARY_KEYS}
 
 
+class StageMissing(Exception):
+    """A stage that ``--report_only`` finds unfinished."""
+
+
 class SeedRun:
     """Everything the protocol does for one seed, stage by stage (each stage resumable)."""
 
@@ -61,6 +66,8 @@ class SeedRun:
 
     def stage(self, name: str, fn):
         full = f"{self.prefix}/{name}"
+        if self.cfg.report_only and not self.store.done(full):
+            raise StageMissing(full)
         self.bar.set_description(full)
         result = self.store.run(full, fn)
         self.bar.update(0)
@@ -172,9 +179,9 @@ class SeedRun:
 
     def adapt(self, method: Method, source_ckpt: str, data: dict[str, Any]) -> dict[str, Any]:
         review = self.cfg.review_prob if method.review else 0.0
-        curve = method.name in CURVE_METHODS
         if method.review_prob is not None:
             review = method.review_prob
+        curve = method.name in CURVE_METHODS
 
         def run(work: Path) -> dict[str, Any]:
             save_freq = self.cfg.curve_every if curve else self.cfg.adapt_steps
@@ -292,18 +299,23 @@ class SeedRun:
         }
 
     def run(self) -> dict[str, Any]:
-        data = self.data()
+        try:
+            data = self.data()
+        except StageMissing:
+            return {"data": None, "methods": {}}
         methods = {}
         for name in self.cfg.methods:
             method = get_method(name)
-            if method.review_prob is not None and self.cfg.lambda_seeds not in (None, []):
-                if self.seed not in self.cfg.lambda_seeds:
-                    continue  # the λ sweep runs on its own seeds only
+            if is_ablation(name) and self.cfg.ablation_seeds and self.seed not in self.cfg.ablation_seeds:
+                continue  # ablations and the λ sweep run on their own seeds only
             if method.kind == "ppo" and not all(
                 get_task(t).family == "classic" for t in (self.source, self.target)
             ):
                 continue  # the paper's PPO baseline is run on Pendulum -> CartPole only
-            methods[name] = self.run_method(method, data)
+            try:
+                methods[name] = self.run_method(method, data)
+            except StageMissing:
+                continue  # --report_only: this method is not finished yet
             for key in ("source_before", "source_after"):
                 if key not in methods[name]:
                     break
@@ -323,13 +335,15 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = True) -> dict[str, An
 
     out = Path(cfg.output_dir)
     start = time.perf_counter()
-    with output_lock(out):
+    with contextlib.nullcontext() if cfg.report_only else output_lock(out):
+        if cfg.report_only and not (out / "settings.json").is_file():
+            raise FileNotFoundError(f"--report_only: {out} holds no experiment (no settings.json)")
         check_same_settings(cfg, out)
         store = StageStore(out)
         per_seed: dict[str, Any] = {}
         jobs = min(cfg.jobs, len(cfg.seeds))
         with tqdm(total=len(cfg.seeds), desc="experiment", unit="seed", disable=not progress) as bar:
-            if jobs <= 1:
+            if jobs <= 1 or cfg.report_only:
                 for seed in cfg.seeds:
                     per_seed[str(seed)] = SeedRun(cfg, seed, store, bar).run()
                     bar.update(1)
@@ -356,7 +370,7 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = True) -> dict[str, An
 
 
 # Settings that do not change any stage's result: a rerun may change them freely.
-RESUME_NEUTRAL = {"output_dir", "seeds", "methods", "lambdas", "lambda_seeds", "jobs"}
+RESUME_NEUTRAL = {"output_dir", "seeds", "methods", "lambdas", "ablation_seeds", "report_only", "jobs"}
 
 
 def check_same_settings(cfg: ExperimentConfig, out: Path) -> None:
