@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import os
 import shutil
 import sys
 
@@ -24,11 +25,14 @@ from eval.cli import main as eval_main
 from eval.protocol.cli import main as experiment_main
 from policies.repadapt import train_fast
 
+# REPADAPT_FUZZ_EXAMPLES=300 draws more, and new ones each run; the default 30 are the same every run.
+EXAMPLES = int(os.environ.get("REPADAPT_FUZZ_EXAMPLES", "30"))
 FUZZ = settings(
-    max_examples=30,
+    max_examples=EXAMPLES,
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture],
-    derandomize=True,
+    derandomize="REPADAPT_FUZZ_EXAMPLES" not in os.environ,
+    database=None,
 )
 TEXT = st.text(st.characters(codec="utf-8", exclude_categories=["Cs", "Cc"]), max_size=10)
 NUMBER = st.one_of(
