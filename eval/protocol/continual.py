@@ -438,6 +438,10 @@ def _pct(x: float | None) -> str:
     return "–" if x is None else f"{100 * x:.0f}%"
 
 
+def _label(name: str, result: dict[str, Any]) -> str:
+    return CONTINUAL_METHODS[name].replace("review λ", f"review λ = {result['review_prob']}")
+
+
 def write_report(results: dict[str, Any], path: Path) -> None:
     cfg, methods = results["config"], results["methods"]
     tasks = cfg["tasks"]
@@ -467,7 +471,7 @@ def write_report(results: dict[str, Any], path: Path) -> None:
             forgetting is None or forgetting <= AIM_FORGETTING
         )
         lines.append(
-            f"| {CONTINUAL_METHODS[name]} | {_pct(r['average_final_success'])} | "
+            f"| {_label(name, r)} | {_pct(r['average_final_success'])} | "
             f"{_pct(r.get('average_after_success'))} | "
             f"{'–' if forgetting is None else f'{100 * forgetting:.1f}'} | {r['train_s']:.0f} | "
             f"{'yes' if met else 'no'} |"
@@ -548,13 +552,13 @@ def plot_sequence(results: dict[str, Any], path: Path) -> None:
             ax.axhline(
                 100 * methods["joint"]["average_final_success"], ls="--", c="gray", label="joint (mean)"
             )
-        ax.set_title(CONTINUAL_METHODS[name])
+        ax.set_title(_label(name, r))
         ax.set_xlabel("tasks learned")
         ax.set_xticks(range(1, n + 1))
         ax.set_ylim(-5, 105)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("success (%)")
-    axes[0][-1].legend(fontsize=7, loc="lower left")
+    axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     _save_figure(fig, path)
 
