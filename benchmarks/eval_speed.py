@@ -3,15 +3,26 @@
     .venv/bin/python benchmarks/eval_speed.py [--tasks=pendulum,window-open,door] [--batch_sizes=1,8]
 
 For every task, without rendering:
-* raw: the registry env stepped with zero actions in one process (one core);
-* policy loop: one env, ``policy.act`` then ``env.step`` in a plain loop (the expert's and an
-  untrained repadapt checkpoint's own compute, and the physics of the states they reach);
+* raw (zero actions): the registry env stepped with zero actions in one process, as issue 4
+  first measured it. A still robot is cheap to simulate: Meta-World's arm touching the window
+  costs more per step than an arm at rest.
+* raw (replay): the registry env replaying, open loop, the actions the policy took in three
+  episodes (seeds 1000-1002): the same trajectories, so the same physics, with no policy.
+* policy loop: one env, ``policy.act`` then ``env.step`` in a plain loop (those three episodes);
 * eval: evaluate's batched rollout (``BatchedEpisodes`` + ``run_vector_episodes``) at each batch
-  size, worker start-up timed apart. Its rate is divided by the cores it could use
-  (min(workers + 1, cores) with worker processes, 1 in-process) and compared with both.
-Each rate is the best of a few runs (the machine may be shared). ``Rerun µs/step`` is what
-Rerun logging adds to a recorded step of the repadapt policy (the real recorder against a no-op
-one). Prints a Markdown table and writes benchmarks/results/eval_speed.json.
+  size, worker start-up timed apart, for the expert, the repadapt policy (numpy inference, in
+  the workers) and the same checkpoint through LeRobot's processors and ``select_action`` (the
+  main process acting every step, as before issue 4's speed-up).
+
+"Per core" is measured in CPU time: steps per CPU-second of every process of the evaluator
+(the main process, ``time.process_time``, plus each worker's ``/proc/PID/schedstat``), over the
+raw env's steps per CPU-second; a process waiting on a pipe uses no core. On a shared machine
+each eval run is paired with a replay run just before it and the ratio is the median over the
+pairs. Also given: the wall rate over the allocated cores (min(workers + 1, cores), 1
+in-process) against the replay's wall rate, which other load on the machine lowers.
+``Rerun µs/step`` is what Rerun logging adds to a recorded step of the repadapt policy (the
+real recorder against a no-op one). Prints a Markdown table and writes
+benchmarks/results/eval_speed.json.
 """
 
 from __future__ import annotations
@@ -31,16 +42,44 @@ REPO = Path(__file__).resolve().parents[1]
 os.environ.setdefault("REPADAPT_EXPERT_DIR", str(REPO.parent / "shared" / "experts"))
 
 RAW_SECONDS = 1.0
+EVAL_SECONDS = 0.8  # each timed evaluation run lasts about this long (whole batches)
 REPEATS = 3  # the machine may be shared: every rate is the best of REPEATS runs
+PAIRS = 5  # replay + eval pairs per row; the ratios are their medians
 
 
-def best_rate(run, repeats: int = REPEATS) -> float:
-    """The highest of ``repeats`` rates, each ``run()`` -> (steps, seconds)."""
-    return max(steps / seconds for steps, seconds in (run() for _ in range(repeats)))
+def worker_cpu_seconds(pids: list[int]) -> float:
+    """CPU seconds the processes ``pids`` have run (``/proc/PID/schedstat``, nanoseconds)."""
+    total = 0
+    for pid in pids:
+        with open(f"/proc/{pid}/schedstat") as f:
+            total += int(f.read().split()[0])
+    return total / 1e9
 
 
-def raw_rate(name: str, seconds: float = RAW_SECONDS) -> float:
-    """Steps per second of the registry env with zero actions (resets not counted in the time)."""
+class Timed:
+    """Wall and CPU seconds (this process plus ``pids``) of a ``with`` block."""
+
+    def __init__(self, pids: list[int] = ()):
+        self.pids = list(pids)
+
+    def __enter__(self):
+        self.wall, self.cpu = time.perf_counter(), time.process_time() + worker_cpu_seconds(self.pids)
+        return self
+
+    def __exit__(self, *exc):
+        self.wall = time.perf_counter() - self.wall
+        self.cpu = time.process_time() + worker_cpu_seconds(self.pids) - self.cpu
+
+
+def best_rates(run, repeats: int = REPEATS) -> tuple[float, float]:
+    """(best steps per wall second, best steps per CPU second) over ``repeats`` runs of ``run()``
+    -> (steps, wall s, CPU s)."""
+    runs = [run() for _ in range(repeats)]
+    return max(n / wall for n, wall, _ in runs), max(n / cpu for n, _, cpu in runs)
+
+
+def raw_rate(name: str, seconds: float = RAW_SECONDS) -> tuple[float, float]:
+    """Steps per wall and per CPU second of the registry env with zero actions (no resets timed)."""
     from dataset_tools.tasks import get_task
 
     task = get_task(name)
@@ -48,44 +87,70 @@ def raw_rate(name: str, seconds: float = RAW_SECONDS) -> float:
     action = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
     env.reset(seed=0)
 
-    def run() -> tuple[int, float]:
-        steps, busy = 0, 0.0
-        while busy < seconds:
-            start = time.perf_counter()
-            for _ in range(50):
-                _, _, terminated, truncated, _ = env.step(action)
-                steps += 1
-                if terminated or truncated:
-                    busy += time.perf_counter() - start
-                    env.reset()
-                    start = time.perf_counter()
-            busy += time.perf_counter() - start
-        return steps, busy
+    def run() -> tuple[int, float, float]:
+        steps, wall, cpu = 0, 0.0, 0.0
+        while wall < seconds:
+            with Timed() as t:
+                ended = False
+                for _ in range(50):
+                    _, _, terminated, truncated, _ = env.step(action)
+                    steps += 1
+                    if terminated or truncated:
+                        ended = True
+                        break
+            wall, cpu = wall + t.wall, cpu + t.cpu
+            if ended:
+                env.reset()
+        return steps, wall, cpu
 
-    rate = best_rate(run)
+    rates = best_rates(run)
     env.close()
-    return rate
+    return rates
 
 
-def policy_loop_rate(policy, name: str) -> float:
-    """One env, a plain loop: ``policy.act`` then ``env.step`` (the floor for any evaluator)."""
+def policy_loop(policy, name: str, seeds=(1000, 1001, 1002)):
+    """One env, a plain loop: ``policy.act`` then ``env.step``: (wall rate, CPU rate, a replay).
+
+    The replay is a ``run()`` -> (steps, wall s, CPU s) stepping the env through the same
+    episodes with the recorded actions, timing the steps only.
+    """
     from dataset_tools.tasks import get_task, run_episode
 
     task = get_task(name)
     env = task.make_env()
+    episodes: dict[int, list[np.ndarray]] = {}
 
-    def run() -> tuple[int, float]:
-        start = time.perf_counter()
-        rows, _ = run_episode(env, lambda obs: policy.act(obs[None], name)[0], 1000)
-        return len(rows), time.perf_counter() - start
+    def run() -> tuple[int, float, float]:
+        steps = 0
+        with Timed() as t:
+            for seed in seeds:
+                rows, _ = run_episode(env, lambda obs: policy.act(obs[None], name)[0], seed)
+                episodes[seed] = [row["action"] for row in rows]
+                steps += len(rows)
+        return steps, t.wall, t.cpu
 
-    rate = best_rate(run)
+    rates = best_rates(run)
+    replay_env = task.make_env()
+
+    def replay() -> tuple[int, float, float]:
+        steps, wall, cpu = 0, 0.0, 0.0
+        for seed, actions in episodes.items():
+            replay_env.reset(seed=seed)
+            with Timed() as t:
+                for action in actions:
+                    replay_env.step(action)
+            steps, wall, cpu = steps + len(actions), wall + t.wall, cpu + t.cpu
+        return steps, wall, cpu
+
     env.close()
-    return rate
+    return (*rates, replay)
 
 
-def eval_rate(policy, name: str, batch_size: int) -> tuple[float, float, int]:
-    """(steps/s, worker start-up s, workers) of evaluate's batched rollout at this batch size."""
+def eval_rate(policy, name: str, batch_size: int, replay) -> dict:
+    """evaluate's batched rollout, each run paired with a ``replay()`` run just before it.
+
+    Rates are the best runs'; the ratios to the replay are the medians over the pairs.
+    """
     from dataset_tools.tasks import get_task
     from eval.env_groups import BatchedEpisodes
     from eval.vector_rollout import run_vector_episodes
@@ -94,17 +159,38 @@ def eval_rate(policy, name: str, batch_size: int) -> tuple[float, float, int]:
     start = time.perf_counter()
     envs = BatchedEpisodes(name, batch_size)
     env_start = time.perf_counter() - start
-    seeds = list(range(1000, 1000 + batch_size))
+    pids = [p.pid for p in getattr(envs.vec, "processes", [])]
+    allocated = 1 if envs.workers == 0 else min(envs.workers + 1, os.cpu_count() or 1)
+    next_seed = iter(range(1000, 10**6))
 
-    def run() -> tuple[int, float]:
-        start = time.perf_counter()
-        results = run_vector_episodes(envs, policy, name, seeds, task.episode_length)
-        return sum(r.length for r in results), time.perf_counter() - start
+    def run(batches: int) -> tuple[int, float, float]:
+        seeds = [next(next_seed) for _ in range(batches * batch_size)]
+        with Timed(pids) as t:
+            results = run_vector_episodes(envs, policy, name, seeds, task.episode_length)
+        return sum(r.length for r in results), t.wall, t.cpu
 
     try:
-        return best_rate(run, 2 if batch_size > 1 else REPEATS), env_start, envs.workers
+        _, wall, _ = run(1)  # warm-up, and the time of one batch
+        batches = max(1, round(EVAL_SECONDS / wall))
+        pairs = [(replay(), run(batches)) for _ in range(PAIRS)]
     finally:
         envs.close()
+    runs = [ev for _, ev in pairs]
+    cpu_ratios = [(n / c) / (rn / rc) for (rn, _, rc), (n, _, c) in pairs]
+    wall_ratios = [(n / w / allocated) / (rn / rw) for (rn, rw, _), (n, w, _) in pairs]
+    return {
+        "eval_steps_per_s": max(n / w for n, w, _ in runs),
+        "eval_steps_per_cpu_s": max(n / c for n, _, c in runs),
+        "cores_busy": float(np.median([c / w for _, w, c in runs])),
+        "replay_steps_per_cpu_s": max(rn / rc for (rn, _, rc), _ in pairs),
+        "per_core_vs_replay": float(np.median(cpu_ratios)),
+        "per_core_vs_replay_runs": cpu_ratios,
+        "wall_per_allocated_core_vs_replay": float(np.median(wall_ratios)),
+        "allocated_cores": allocated,
+        "env_start_s": env_start,
+        "workers": envs.workers,
+        "episodes_per_run": batches * batch_size,
+    }
 
 
 def repadapt_checkpoint(name: str, workdir: Path) -> Path:
@@ -145,7 +231,11 @@ class _NullRecorder:
 
 
 def rerun_cost_us(policy, name: str, workdir: Path) -> float | None:
-    """Microseconds Rerun logging adds per recorded step (one episode, no rendering, best of 2)."""
+    """Microseconds Rerun logging adds per recorded step (one episode, no rendering).
+
+    The real and the no-op recorder alternate, 4 runs each; the best of each (wall time: the
+    recorder's own threads and the file merge included) are compared.
+    """
     try:
         from eval.rerun_log import RolloutRecorder
     except ImportError:
@@ -157,37 +247,38 @@ def rerun_cost_us(policy, name: str, workdir: Path) -> float | None:
     task = get_task(name)
     means = task_mean_embeddings(policy, name)
     env = make_task_env(name)
-    seconds_per_step = {}
-    for label, recorder_class in (("null", _NullRecorder), ("rerun", RolloutRecorder)):
-        times = []
-        for _ in range(2):
+    times: dict[str, list[float]] = {"null": [], "rerun": []}
+    for _ in range(4):
+        for label, recorder_class in (("null", _NullRecorder), ("rerun", RolloutRecorder)):
             recorder = recorder_class(workdir / f"{name}.rrd", task, render=False)
             start = time.perf_counter()
             recorder.start_episode(0, 1000, policy.name, list(means or {}) or None)
             result = _record_one(env, task, policy, 1000, recorder, means, False)
             recorder.end_episode(result.to_dict())
             recorder.close()
-            times.append((time.perf_counter() - start) / result.length)
-        seconds_per_step[label] = min(times)
+            times[label].append((time.perf_counter() - start) / result.length)
     env.close()
-    return 1e6 * (seconds_per_step["rerun"] - seconds_per_step["null"])
+    return 1e6 * (min(times["rerun"]) - min(times["null"]))
 
 
 def markdown(rows: list[dict]) -> str:
     head = (
-        "| task | raw steps/s | policy | policy loop steps/s | batch | eval steps/s | cores "
-        "| eval per core / raw | eval per core / policy loop | worker start s | Rerun µs/step |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|"
+        "| task | policy | batch | workers | raw steps/s (zero actions / replay) | eval steps/s "
+        "| cores busy | **eval per core / replay** | eval per core / zero actions "
+        "| eval / allocated cores / replay (wall) | policy loop / replay | worker start s "
+        "| Rerun µs/step |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for r in rows:
         rerun = f"{r['rerun_us_per_step']:.0f}" if r.get("rerun_us_per_step") is not None else ""
         lines.append(
-            f"| {r['task']} | {r['raw_steps_per_s']:.0f} | {r['policy']} "
-            f"| {r['policy_loop_steps_per_s']:.0f} "
-            f"| {r['batch_size']} | {r['eval_steps_per_s']:.0f} | {r['cores']} "
-            f"| {100 * r['per_core_vs_raw']:.0f}% | {100 * r['per_core_vs_policy_loop']:.0f}% "
-            f"| {r['env_start_s']:.1f} | {rerun} |"
+            f"| {r['task']} | {r['policy']} | {r['batch_size']} | {r['workers']} "
+            f"| {r['raw_steps_per_cpu_s']:.0f} / {r['replay_steps_per_cpu_s']:.0f} "
+            f"| {r['eval_steps_per_s']:.0f} | {r['cores_busy']:.2f} "
+            f"| **{100 * r['per_core_vs_replay']:.0f}%** | {100 * r['per_core_vs_raw']:.0f}% "
+            f"| {100 * r['wall_per_allocated_core_vs_replay']:.0f}% "
+            f"| {100 * r['policy_loop_vs_replay']:.0f}% | {r['env_start_s']:.1f} | {rerun} |"
         )
     return "\n".join(lines)
 
@@ -209,47 +300,56 @@ def main() -> None:
     batch_sizes = [int(b) for b in args.batch_sizes.split(",")]
     rows: list[dict] = []
     started = time.perf_counter()
-    print(f"load average at start: {[round(x, 1) for x in os.getloadavg()]} on {cores} cores")
+    load_start = [round(x, 1) for x in os.getloadavg()]
+    print(f"load average at start: {load_start} on {cores} cores")
     with tempfile.TemporaryDirectory() as tmp:
         workdir = Path(tmp)
         for name in args.tasks.split(","):
-            raw = raw_rate(name)
+            raw_wall, raw_cpu = raw_rate(name)
+            checkpoint = str(repadapt_checkpoint(name, workdir))
+            lerobot_path = load_policy(checkpoint)
+            lerobot_path.inference = None  # LeRobot's processors and select_action, in this process
             policies = {
                 "expert": load_policy(f"expert:{name}"),
-                "repadapt": load_policy(str(repadapt_checkpoint(name, workdir))),
+                "repadapt": load_policy(checkpoint),
+                "repadapt via select_action": lerobot_path,
             }
             rerun_us = rerun_cost_us(policies["repadapt"], name, workdir)
             for label, policy in policies.items():
-                loop = policy_loop_rate(policy, name)
+                loop_wall, loop_cpu, replay = policy_loop(policy, name)
                 for batch in batch_sizes:
-                    rate, env_start, workers = eval_rate(policy, name, batch)
-                    used = 1 if workers == 0 else min(workers + 1, cores)
+                    ev = eval_rate(policy, name, batch, replay)
                     row = {
                         "task": name,
-                        "raw_steps_per_s": raw,
                         "policy": label,
-                        "policy_loop_steps_per_s": loop,
                         "batch_size": batch,
-                        "workers": workers,
-                        "eval_steps_per_s": rate,
-                        "cores": used,
-                        "per_core_vs_raw": rate / used / raw,
-                        "per_core_vs_policy_loop": rate / used / loop,
-                        "env_start_s": env_start,
+                        "raw_steps_per_s": raw_wall,
+                        "raw_steps_per_cpu_s": raw_cpu,
+                        "policy_loop_steps_per_s": loop_wall,
+                        "policy_loop_steps_per_cpu_s": loop_cpu,
+                        **ev,
+                        "per_core_vs_raw": ev["eval_steps_per_cpu_s"] / raw_cpu,
+                        "policy_loop_vs_replay": loop_cpu / ev["replay_steps_per_cpu_s"],
                         "rerun_us_per_step": rerun_us if label == "repadapt" and batch == 1 else None,
                     }
                     rows.append(row)
                     print(
-                        f"{name} {label} batch {batch}: {rate:.0f} steps/s, per core "
-                        f"{row['per_core_vs_raw']:.0%} of raw, "
-                        f"{row['per_core_vs_policy_loop']:.0%} of the loop"
+                        f"{name} {label} batch {batch}: {ev['eval_steps_per_s']:.0f} steps/s on "
+                        f"{ev['cores_busy']:.2f} cores, per core {row['per_core_vs_replay']:.0%} of the "
+                        f"replay, {row['per_core_vs_raw']:.0%} of zero actions (load "
+                        f"{os.getloadavg()[0]:.1f})",
+                        flush=True,
                     )
     table = markdown(rows)
     load = [round(x, 1) for x in os.getloadavg()]
-    print(f"\n{table}\n\ncores: {cores}, load average {load}, total {time.perf_counter() - started:.0f} s")
+    print(
+        f"\n{table}\n\ncores: {cores}, load average {load_start} at start, {load} at the end, "
+        f"total {time.perf_counter() - started:.0f} s"
+    )
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"cores": cores, "load_average": load, "rows": rows}, indent=2) + "\n")
+    record = {"cores": cores, "load_average_start": load_start, "load_average_end": load, "rows": rows}
+    out.write_text(json.dumps(record, indent=2) + "\n")
 
 
 if __name__ == "__main__":
