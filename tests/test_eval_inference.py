@@ -40,6 +40,11 @@ def perturbed(checkpoint, seed: int = 0) -> LeRobotPolicy:
 
 
 def assert_same_actions(fast: LeRobotPolicy, states: np.ndarray, task: str) -> None:
+    policy = fast.policy  # the elementwise normalisation rounds exactly as torch's
+    ids = policy.task_ids(task, len(states), states.shape[-1])
+    with torch.no_grad():
+        want, _ = policy.normalize_state(torch.as_tensor(states, dtype=torch.float32), ids)
+    np.testing.assert_array_equal(fast.inference.normalize_state(states, task), want.numpy())
     slow = lerobot_path(fast)
     scale = np.abs(slow.act(states, task)).max() + 1.0
     for batch in (states[:1], states[:8], states):

@@ -96,6 +96,8 @@ class RepAdaptInference:
                 "action_mask": action_mask[i].copy(),
                 "state_dim": int(spec.state_dim),
                 "action_dim": int(spec.action_dim),
+                "state_full": bool((state_mask[i] == 1).all()),
+                "action_full": bool((action_mask[i] == 1).all()),
             }
         config = policy.config
         return cls(encoder, generator, tasks, int(config.max_state_dim), float(config.state_clip))
@@ -119,7 +121,13 @@ class RepAdaptInference:
         else:
             x = np.concatenate([x, np.zeros((len(x), width - x.shape[-1]), dtype=np.float32)], axis=1)
         clip = self.state_clip
-        return np.clip((x - t["state_mean"]) / t["state_std"], -clip, clip) * t["state_mask"]
+        y = x - t["state_mean"]  # a new array; then in place, the same float32 roundings as torch's
+        np.divide(y, t["state_std"], out=y)
+        np.maximum(y, -clip, out=y)  # clamp(-clip, clip), NaN kept as torch keeps it
+        np.minimum(y, clip, out=y)
+        if not t["state_full"]:  # x * 1 == x exactly: only padded columns need the mask
+            np.multiply(y, t["state_mask"], out=y)
+        return y
 
     def embed(self, states: np.ndarray, task: str) -> np.ndarray:
         """(B, D) raw states of ``task`` -> (B, Z) task embeddings z = E(s)."""
@@ -129,7 +137,10 @@ class RepAdaptInference:
         """(B, D) raw states of ``task`` -> (B, A_task) float32 raw actions G(E(s))."""
         t = self._task(task)
         action = _run(self.generator, self.embed(states, task))
-        raw = (action * t["action_std"] + t["action_mean"]) * t["action_mask"]
+        raw = action * t["action_std"]
+        raw += t["action_mean"]
+        if not t["action_full"]:
+            np.multiply(raw, t["action_mask"], out=raw)
         return raw[:, : t["action_dim"]]
 
 
