@@ -29,8 +29,19 @@ def remove_stale_partials(final: Path) -> None:
 
 
 def check_output_root(root: Path, overwrite: bool, flag: str = "--root") -> None:
-    if root.exists() and not overwrite:
+    """Refuse an existing ``root`` unless ``overwrite``; even then, replace only a dataset or an empty
+    directory (``--root=. --overwrite=true`` must not wipe a working directory)."""
+    if not root.exists():
+        return
+    if not overwrite:
         raise FileExistsError(f"{flag}={root} already exists; pass --overwrite=true to replace it")
+    if not root.is_dir():
+        raise FileExistsError(f"{flag}={root} is a file, not a dataset directory; not replacing it")
+    if not (root / "meta" / "info.json").is_file() and any(root.iterdir()):
+        raise FileExistsError(
+            f"{flag}={root} is a directory that holds no LeRobot dataset (no meta/info.json): "
+            "--overwrite=true replaces only a dataset; not replacing it"
+        )
 
 
 class Staging:

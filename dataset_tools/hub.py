@@ -27,6 +27,7 @@ from pathlib import Path, PurePosixPath
 import fsspec
 from fsspec import AbstractFileSystem
 
+from dataset_tools.atomic import check_output_root
 from policies.repadapt.dataset_checks import DatasetError, check_dataset
 
 _HUB_DEFAULT_ENDPOINT = "https://huggingface.co"
@@ -212,8 +213,7 @@ def pull_dataset(
     """
     _check_repo_id(repo_id)
     root = Path(root).expanduser().absolute()
-    if root.exists() and not overwrite:
-        raise FileExistsError(f"--root={root} already exists; pass --overwrite=true to replace it")
+    check_output_root(root, overwrite)
     if remote is not None and revision:
         raise ValueError("--revision applies only to the Hub; a --remote holds one copy per repo_id")
     root.parent.mkdir(parents=True, exist_ok=True)

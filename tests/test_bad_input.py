@@ -381,3 +381,26 @@ def test_experiment_resumed_on_a_damaged_recording_names_the_file(tmp_path, caps
         f"{source}/{DATA}: next.reward is nan at episode 0, frame 0",
         "200 frames hold NaN or infinite values",
     )
+
+
+@pytest.mark.parametrize("command", ["record", "merge", "pull"])
+def test_overwrite_never_replaces_a_directory_that_is_not_a_dataset(
+    command, recorded, tmp_path, capsys, monkeypatch
+):
+    """``--root=. --overwrite=true`` (or any folder of other files) is refused, the folder kept."""
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "notes.txt").write_text("mine")
+    monkeypatch.chdir(work)
+    pendulum, cartpole = recorded("pendulum", 2), recorded("cartpole", 1)
+    remote = tmp_path / "remote"
+    assert data_main(["push", "--repo_id=u/p", f"--root={pendulum}", f"--remote={remote}"]) == 0
+    argv = {
+        "record": ["record", "--task=pendulum", "--num_episodes=1"],
+        "merge": ["merge", "--repo_ids=['local/c','local/p']", f"--roots=['{cartpole}','{pendulum}']"],
+        "pull": ["pull", "--repo_id=u/p", f"--remote={remote}"],
+    }[command]
+    assert data_main([*argv, "--root=.", "--overwrite=true"]) == 1
+    err = capsys.readouterr().err
+    assert "is a directory that holds no LeRobot dataset (no meta/info.json)" in err
+    assert sorted(p.name for p in work.iterdir()) == ["notes.txt"]

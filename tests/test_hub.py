@@ -157,6 +157,13 @@ def test_pull_into_existing_root_refused(dataset_root: Path, tmp_path: Path) -> 
     with pytest.raises(FileExistsError, match=rf"--root={dest} already exists; pass --overwrite=true"):
         hub.pull_dataset(REPO_ID, dest, remote=remote)
     assert (dest / "keep.txt").read_text() == "mine"
+    with pytest.raises(
+        FileExistsError, match="holds no LeRobot dataset .* --overwrite=true replaces only a dataset"
+    ):
+        hub.pull_dataset(REPO_ID, dest, remote=remote, overwrite=True)
+    assert (dest / "keep.txt").read_text() == "mine"
+    (dest / "meta").mkdir()  # an old copy of a dataset: --overwrite replaces it
+    (dest / "meta" / "info.json").write_text("{}")
     hub.pull_dataset(REPO_ID, dest, remote=remote, overwrite=True)
     assert not (dest / "keep.txt").exists()
     assert_same_dataset(dataset_root, dest)
@@ -202,12 +209,13 @@ def test_interrupted_remote_pull_leaves_nothing(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["shared"]
 
     # with --overwrite, a failed pull keeps the existing root as it was
-    (tmp_path / "pulled").mkdir()
+    (tmp_path / "pulled" / "meta").mkdir(parents=True)  # an old copy of the dataset
+    (tmp_path / "pulled" / "meta" / "info.json").write_text("{}")
     (tmp_path / "pulled" / "keep.txt").write_text("mine")
     calls.clear()
     with pytest.raises(OSError, match="connection lost"):
         hub.pull_dataset(REPO_ID, tmp_path / "pulled", remote=remote, overwrite=True)
-    assert [p.name for p in (tmp_path / "pulled").iterdir()] == ["keep.txt"]
+    assert sorted(p.name for p in (tmp_path / "pulled").iterdir()) == ["keep.txt", "meta"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pulled", "shared"]
 
 
