@@ -8,16 +8,7 @@ import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
-
-def pid_alive(pid: int) -> bool:
-    """Whether a process of this id runs on this machine."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+from policies.repadapt.checkpointing import pid_alive  # one liveness check for every writer
 
 
 def remove_stale_partials(final: Path) -> None:

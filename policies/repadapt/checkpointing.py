@@ -11,8 +11,8 @@ does not exist yet). Left-overs of killed writers are hidden names ending in ``-
 next save removes. This protects against the process being killed, not against power loss (no
 ``fsync``).
 
-``policies`` imports neither ``dataset_tools`` nor ``eval`` (see README, Layout), hence the small
-:func:`pid_alive` of its own here.
+``policies`` imports neither ``dataset_tools`` nor ``eval`` (see README, Layout), so
+:func:`pid_alive` lives here and ``dataset_tools.atomic`` uses it too.
 """
 
 from __future__ import annotations
