@@ -106,6 +106,8 @@ def run_eval(args: EvalArgs) -> dict[str, Any]:
         raise EvalInputError("--task is required (e.g. --task=door)")
     if not args.policy.path:
         raise EvalInputError("--policy.path is required (a checkpoint directory or expert:<task>)")
+    if args.seed < 0:
+        raise EvalInputError(f"--seed must be >= 0 (simulators take seeds from 0), got {args.seed}")
     metrics = evaluate(
         args.policy.path,
         args.task,
@@ -152,6 +154,8 @@ def run_compare(args: CompareArgs) -> dict[str, Any]:
 
     if not args.before or not args.after:
         raise EvalInputError("compare needs --before and --after (metrics.json files or checkpoints)")
+    if args.seed < 0:
+        raise EvalInputError(f"--seed must be >= 0 (simulators take seeds from 0), got {args.seed}")
     if args.output is not None:
         check_writable(args.output, "--output")
     before = _metrics_of(args.before, "--before", args)

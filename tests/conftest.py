@@ -3,6 +3,7 @@ a loopback fake Hub, and the check of a CLI's one-line error."""
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -86,3 +87,19 @@ def one_line_error():
         return last
 
     return check
+
+
+@pytest.fixture
+def keep_logging():
+    """Put the root logger's handlers back after a test that ran a CLI's ``main`` in this process.
+
+    ``repadapt-train`` (LeRobot's ``init_logging``) adds a handler on the sys.stderr of the moment,
+    which pytest closes after the test; later tests' log records would then print tracebacks.
+    """
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    yield
+    for handler in root.handlers:
+        if handler not in handlers:
+            root.removeHandler(handler)
+    root.setLevel(level)

@@ -21,6 +21,8 @@ from dataset_tools.cli import main as data_main
 from eval.protocol.cli import main as experiment_main
 from policies.repadapt import train_fast
 
+pytestmark = pytest.mark.usefixtures("keep_logging")
+
 DATA = "data/chunk-000/file-000.parquet"
 EPISODES = "meta/episodes/chunk-000/file-000.parquet"
 

@@ -25,6 +25,8 @@ from eval.cli import main as eval_main
 from eval.protocol.cli import main as experiment_main
 from policies.repadapt import train_fast
 
+pytestmark = pytest.mark.usefixtures("keep_logging")
+
 # REPADAPT_FUZZ_EXAMPLES=300 draws more, and new ones each run; the default 30 are the same every run.
 EXAMPLES = int(os.environ.get("REPADAPT_FUZZ_EXAMPLES", "30"))
 FUZZ = settings(
@@ -43,6 +45,8 @@ NUMBER = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     TEXT,
 )
+# Random text used as a path or remote stays relative (under the test's folder): the tests run as root.
+REL_TEXT = TEXT.map(lambda t: t.lstrip("/~") or "rel")
 SMALL = st.one_of(
     st.sampled_from(["-1", "0", "-1000000", "1.5", "two", "", "nan", "None"]), st.integers(-3, 2).map(str)
 )
@@ -105,13 +109,13 @@ def world(recorded, tmp_path_factory):
 
 def paths(world, *names: str) -> st.SearchStrategy[str]:
     fixed = [str(world[n]) for n in names] + [
-        "/nonexistent/x",
+        "/proc/nonexistent/x",
         "",
         str(world["base"] / "not.json"),
         "/proc/x",
     ]
     return st.one_of(
-        st.sampled_from(fixed), TEXT, st.integers(0, 10**6).map(lambda i: str(world["base"] / f"n{i}"))
+        st.sampled_from(fixed), REL_TEXT, st.integers(0, 10**6).map(lambda i: str(world["base"] / f"n{i}"))
     )
 
 
@@ -126,7 +130,7 @@ def test_data_tools_run_or_say_why(world, data, monkeypatch):
             f"['{w['cartpole']}','{w['pendulum']}']",
             "[]",
             f"['{w['pendulum']}']",
-            "['/nonexistent','/x']",
+            "['/proc/nonexistent','/proc/x']",
             "x",
             "",
         ]
@@ -157,13 +161,17 @@ def test_data_tools_run_or_say_why(world, data, monkeypatch):
         "push": {
             "repo_id": repo_id,
             "root": paths(w, "pendulum", "cartpole", "metrics"),
-            "remote": st.one_of(st.sampled_from([str(w["remote"]), "memory://fuzz", "nope://x", ""]), TEXT),
+            "remote": st.one_of(
+                st.sampled_from([str(w["remote"]), "memory://fuzz", "nope://x", ""]), REL_TEXT
+            ),
             "private": BOOL,
         },
         "pull": {
             "repo_id": repo_id,
             "root": paths(w, "pendulum"),
-            "remote": st.sampled_from([str(w["remote"]), "memory://fuzz", "nope://x", "", "/nonexistent"]),
+            "remote": st.sampled_from(
+                [str(w["remote"]), "memory://fuzz", "nope://x", "", "/proc/nonexistent"]
+            ),
             "revision": st.one_of(st.sampled_from(["v3.0", "main"]), TEXT),
             "overwrite": BOOL,
         },
@@ -199,7 +207,7 @@ def test_evaluation_runs_or_says_why(world, data, monkeypatch):
     w = world
     policy = st.one_of(
         st.sampled_from(
-            ["expert:pendulum", "expert:cartpole", "expert:nope", str(w["checkpoint"]), "/nonexistent"]
+            ["expert:pendulum", "expert:cartpole", "expert:nope", str(w["checkpoint"]), "/proc/nonexistent"]
         ),
         TEXT,
     )
@@ -212,7 +220,7 @@ def test_evaluation_runs_or_says_why(world, data, monkeypatch):
                 str(w["metrics"]),
                 str(w["base"] / "not.json"),
                 str(w["base"] / "other.json"),
-                "/nonexistent",
+                "/proc/nonexistent",
                 "expert:pendulum",
                 "",
             ]
@@ -278,8 +286,8 @@ TRAIN_BASE = ["--policy.type=repadapt", "--policy.device=cpu", "--policy.push_to
         ("--policy.type=nope", "argument --policy.type: invalid choice: 'nope'"),
         ("--dataset.episodes=[a]", "`dataset.episodes.0`: Couldn't parse 'a' into an int"),
         (
-            "--dataset.root=/nonexistent/x",
-            "--dataset.root=/nonexistent/x holds no dataset and --dataset.repo_id",
+            "--dataset.root=/proc/nonexistent/x",
+            "--dataset.root=/proc/nonexistent/x holds no dataset and --dataset.repo_id",
         ),
     ],
 )
@@ -319,3 +327,31 @@ def test_experiment_bad_flags_give_one_line_errors(flag, message, tmp_path, caps
     assert experiment_main([flag, f"--output_dir={tmp_path / 'x'}"]) == 2
     one_line_error(capsys.readouterr().err, "repadapt-experiment: error: ", message)
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize(
+    "main, argv, prog, message",
+    [
+        (eval_main, ["--seed=null"], "repadapt-eval", "--seed needs a value of type int, got null"),
+        (eval_main, ["--seed=-1"], "repadapt-eval", "--seed must be >= 0"),
+        (eval_main, ["--seed=["], "repadapt-eval", "a flag value is not valid YAML"),
+        (eval_main, ["compare", "--seed=-3"], "repadapt-eval", "--seed must be >= 0"),
+        (data_main, ["info", "--repo_id=,"], "repadapt-data info", "a flag value is not valid YAML"),
+        (
+            data_main,
+            ["record", "--task=~"],
+            "repadapt-data record",
+            "--task needs a value of type str, got null",
+        ),
+    ],
+)
+def test_values_the_fuzzer_found_give_one_line_errors(main, argv, prog, message, tmp_path, one_line_error):
+    """Draws that once escaped as tracebacks (YAML syntax, YAML null, a negative simulator seed)."""
+    base = ["--policy.path=expert:pendulum", "--task=pendulum", "--num_episodes=1", "--batch_size=1"]
+    if main is eval_main and argv[0] != "compare":
+        argv = [*base, f"--output={tmp_path / 'm.json'}", *argv]
+    elif argv[0] == "compare":
+        argv = [*argv, "--before=expert:pendulum", "--after=expert:pendulum", "--task=pendulum"]
+    code, err = call(main, argv)
+    assert code == 2 or (code == 1 and prog.startswith("repadapt-data"))
+    one_line_error(err, f"{prog}: error: ", message)

@@ -8,10 +8,14 @@ import logging
 import sys
 import uuid
 
+import pytest
+
 from dataset_tools.cli import main as data_main
 from eval.cli import main as eval_main
 from eval.protocol.cli import main as experiment_main
 from policies.repadapt import train_fast
+
+pytestmark = pytest.mark.usefixtures("keep_logging")
 
 
 def test_the_hub_token_appears_in_no_output(fake_hub, tmp_path, monkeypatch, capfd, caplog):

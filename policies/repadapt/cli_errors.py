@@ -15,11 +15,13 @@ and ``eval`` import ``policies``; ``policies`` imports neither).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import pickle
 import sys
 from collections.abc import Callable
 
+import yaml
 from draccus.utils import DecodingError, ParsingError
 
 EXIT_FLAGS = 2
@@ -70,7 +72,9 @@ def parse_flags[T](parse: Callable[[], T]) -> T:
     out, err = io.StringIO(), io.StringIO()
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            return parse()
+            cfg = parse()
+        _check_no_null(cfg, "")
+        return cfg
     except SystemExit as exit_:
         if exit_.code in (0, None):
             sys.stdout.write(out.getvalue())
@@ -79,6 +83,24 @@ def parse_flags[T](parse: Callable[[], T]) -> T:
         raise FlagError(_flag_message(exit_, err.getvalue() + out.getvalue())) from None
     except (DecodingError, ParsingError, ValueError, TypeError) as error:
         raise FlagError(_flag_message(error, err.getvalue())) from None
+    except yaml.YAMLError as error:  # draccus reads each value as YAML: "--seed=[" fails there
+        raise FlagError(f"a flag value is not valid YAML: {one_line(error)}") from None
+
+
+_PLAIN = (int, float, bool, str, "int", "float", "bool", "str")
+
+
+def _check_no_null(cfg: object, prefix: str) -> None:
+    """``--seed=null`` (YAML's null, also ``~``) makes draccus set None even where the type is ``int``."""
+    if not dataclasses.is_dataclass(cfg) or isinstance(cfg, type):
+        return
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name, None)
+        if value is None and f.type in _PLAIN:
+            raise FlagError(
+                f"--{prefix}{f.name} needs a value of type {getattr(f.type, '__name__', f.type)}, got null"
+            )
+        _check_no_null(value, f"{prefix}{f.name}.")
 
 
 def run_cli(
