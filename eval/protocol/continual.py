@@ -499,6 +499,9 @@ def write_report(results: dict[str, Any], path: Path) -> None:
         "",
         "![success of each task over the sequence](continual.png)",
         "",
+        "Each task's success from right after it was learned to the end; a dotted line joins two "
+        "measurements with none in between (`--track_episodes=0`).",
+        "",
         "Expert success when recording: "
         + ", ".join(
             f"{t}: {_pct(d['expert_success'])}" for t, d in zip(tasks, results["data"]["tasks"], strict=True)
@@ -547,7 +550,9 @@ def plot_sequence(results: dict[str, Any], path: Path) -> None:
                     ys.append(r["track"][j][task])
             xs.append(n)
             ys.append(row["final"])
-            ax.plot(xs, [100 * y for y in ys], marker="o", ms=3, color=colors(i % colors.N), label=task)
+            style = "-" if len(xs) > 2 or i >= n - 2 else ":"  # dotted: nothing measured in between
+            color = colors(i % colors.N)
+            ax.plot(xs, [100 * y for y in ys], style, marker="o", ms=3, color=color, label=task)
         if "joint" in methods:
             ax.axhline(
                 100 * methods["joint"]["average_final_success"], ls="--", c="gray", label="joint (mean)"
