@@ -4,7 +4,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -31,7 +30,7 @@ COMMON = [
     "--log_freq=50",
     "--policy.hidden_dim=64",
 ]
-LEROBOT_TRAIN_BUDGET_S = 90  # both lerobot-train stages together
+LEROBOT_TRAIN_TIMEOUT_S = 900  # a guard against a hang, not a speed check (speed lives in benchmarks/)
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -77,7 +76,6 @@ def check_adapted(pretrained: Path) -> RepAdaptPolicy:
 
 @pytest.mark.slow
 def test_lerobot_train_learns_a_source_then_adapts_to_a_target(data, tmp_path):
-    start = time.monotonic()
     lerobot_train(
         [
             "--policy.type=repadapt",
@@ -87,7 +85,7 @@ def test_lerobot_train_learns_a_source_then_adapts_to_a_target(data, tmp_path):
             "--batch_size=32",
             "--save_freq=100",
         ],
-        timeout=LEROBOT_TRAIN_BUDGET_S,
+        timeout=LEROBOT_TRAIN_TIMEOUT_S,
     )
     source = tmp_path / "source" / "checkpoints" / "last" / "pretrained_model"
     assert (source / "model.safetensors").is_file()
@@ -102,12 +100,11 @@ def test_lerobot_train_learns_a_source_then_adapts_to_a_target(data, tmp_path):
             "--batch_size=32",
             "--save_freq=100",
         ],
-        timeout=max(1.0, LEROBOT_TRAIN_BUDGET_S - (time.monotonic() - start)),
+        timeout=LEROBOT_TRAIN_TIMEOUT_S,
     )
     pretrained = tmp_path / "adapted" / "checkpoints" / "last" / "pretrained_model"
     adapted = check_adapted(pretrained)
     assert adapted.config.review_prob == 0.1
-    assert time.monotonic() - start < LEROBOT_TRAIN_BUDGET_S
     check_eval_path(pretrained, adapted)
 
 
