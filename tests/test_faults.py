@@ -412,7 +412,9 @@ def test_experiment_killed_at_random_stages_resumes_without_redoing_or_losing_wo
         with (tmp_path / f"run{i}.log").open("w") as log:
             proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=ENV)
             deadline = time.monotonic() + RUN_TIMEOUT_S
-            while len(stage_records(out)) < threshold and proc.poll() is None and time.monotonic() < deadline:
+            # at least one stage of this run first, so its seed workers are up when it is killed
+            target = max(threshold, len(before_each_run[-1]) + 1)
+            while len(stage_records(out)) < target and proc.poll() is None and time.monotonic() < deadline:
                 time.sleep(0.01)
             if i == 0:  # a second run on the same output meanwhile is refused, naming this one
                 assert main([*cli_flags(SMALL), f"--output_dir={out}"]) == 1
