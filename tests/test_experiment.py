@@ -133,5 +133,9 @@ def test_report_only_writes_the_finished_methods_and_runs_nothing(finished, tmp_
     assert results["this_run"]["stages_run"] == []
     assert "bc_finetune" not in results["seeds"]["0"]["methods"]
     assert "repadapt" in json.loads((out / "results.json").read_text())["seeds"]["0"]["methods"]
+    (out / "stages" / "seed0__eval__curve__repadapt_finetune__40__cartpole.json").unlink()
+    results = run_experiment(ExperimentConfig(output_dir=str(out), **more), progress=False)
+    finetune = results["seeds"]["0"]["methods"]["repadapt_finetune"]
+    assert "curve" not in finetune and finetune["target_after"]["task"] == "cartpole"
     with pytest.raises(FileNotFoundError, match=r"--report_only: .* holds no experiment"):
         run_experiment(ExperimentConfig(output_dir=str(tmp_path / "none"), **more), progress=False)

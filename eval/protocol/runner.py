@@ -264,12 +264,14 @@ class SeedRun:
             "target_after": self.evaluate(method.name, adapted["checkpoint"], self.target, rerun=True),
             "source_after": self.evaluate(method.name, adapted["checkpoint"], self.source, rerun=True),
         }
-        if method.name in CURVE_METHODS:
-            result["curve"] = self.curve(method, source["checkpoint"], adapted)
-        if method.name == "repadapt":
-            from eval.protocol.embedding import embedding_stage
+        # Figures 3 and 7 only add to a method's result: --report_only keeps the method without them.
+        with contextlib.suppress(StageMissing):
+            if method.name in CURVE_METHODS:
+                result["curve"] = self.curve(method, source["checkpoint"], adapted)
+            if method.name == "repadapt":
+                from eval.protocol.embedding import embedding_stage
 
-            result["embedding"] = embedding_stage(self, adapted["checkpoint"], data)
+                result["embedding"] = embedding_stage(self, adapted["checkpoint"], data)
         return result
 
     def _joint(self, method: Method, data: dict[str, Any]) -> dict[str, Any]:
