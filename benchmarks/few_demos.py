@@ -21,6 +21,7 @@ import draccus
 import numpy as np
 
 from eval.protocol.config import ExperimentConfig, get_method
+from eval.protocol.report import _collect
 from eval.protocol.runner import run_experiment
 
 BENCH = Path(__file__).parent
@@ -29,17 +30,8 @@ BENCH = Path(__file__).parent
 def _rows(results: dict, methods: list[str], demos: int) -> list[dict]:
     rows = []
     for m in methods:
-        target = [
-            s["methods"][m]["target_after"]["success_rate"]
-            for s in results["seeds"].values()
-            if m in s["methods"]
-        ]
-        drop = [
-            s["methods"][m].get("deterioration_points")
-            for s in results["seeds"].values()
-            if m in s["methods"]
-        ]
-        drop = [d for d in drop if d is not None]
+        target = _collect(results, m, ("target_after", "success_rate"))
+        drop = _collect(results, m, ("deterioration_points",))
         if target:
             rows.append(
                 {
