@@ -7,6 +7,7 @@ in, plus a seeded random delay), then start them again as a user would.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
@@ -404,27 +405,39 @@ def test_experiment_killed_at_random_stages_resumes_without_redoing_or_losing_wo
     out = tmp_path / "killed"
     command = [str(VENV_BIN / "repadapt-experiment"), *cli_flags(SMALL), f"--output_dir={out}"]
     rng = random.Random(11)
-    kill_after = sorted(rng.sample(range(1, 12), 3))  # of the 12 stages (2 seeds x 6)
+    kill_after = sorted(rng.sample(range(1, 10), 3))  # of the 12 stages (2 seeds x 6)
     before_each_run: list[dict] = []
     for i, threshold in enumerate(kill_after):
+        if len(stage_records(out)) >= 10:  # an earlier run overshot: too little is left to kill in
+            break
         before_each_run.append(stage_records(out))
-        delay = rng.uniform(0.0, 0.5)
+        delay = rng.uniform(0.0, 0.1)
         with (tmp_path / f"run{i}.log").open("w") as log:
             proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=ENV)
             deadline = time.monotonic() + RUN_TIMEOUT_S
-            # at least one stage of this run first, so its seed workers are up when it is killed
-            target = max(threshold, len(before_each_run[-1]) + 1)
+            # at least one stage of this run first, so its seed workers are up when it is killed;
+            # at most 10, so a fast machine cannot finish the whole experiment before the kill
+            target = min(max(threshold, len(before_each_run[-1]) + 1), 10)
             while len(stage_records(out)) < target and proc.poll() is None and time.monotonic() < deadline:
-                time.sleep(0.01)
+                time.sleep(0.005)
+            time.sleep(delay)
+            assert proc.poll() is None, "finished before its kill: " + (tmp_path / f"run{i}.log").read_text()
+            # freeze the whole tree (SIGSTOP) so the checks below see it exactly as it is killed
+            experiment = psutil.Process(proc.pid)
+            experiment.suspend()
+            workers = experiment.children(recursive=True)
+            for worker in workers:
+                with contextlib.suppress(psutil.NoSuchProcess):
+                    worker.suspend()
             if i == 0:  # a second run on the same output meanwhile is refused, naming this one
                 assert main([*cli_flags(SMALL), f"--output_dir={out}"]) == 1
                 err = capsys.readouterr().err
                 assert f"is in use by another repadapt-experiment (pid {proc.pid} on " in err, err
-            time.sleep(delay)
-            assert proc.poll() is None, "finished before its kill: " + (tmp_path / f"run{i}.log").read_text()
-            workers = psutil.Process(proc.pid).children(recursive=True)
             proc.send_signal(signal.SIGKILL)
             assert proc.wait() == -signal.SIGKILL, (tmp_path / f"run{i}.log").read_text()[-3000:]
+            for worker in workers:  # let them run on: they must notice the lost parent and exit
+                with contextlib.suppress(psutil.NoSuchProcess):
+                    worker.resume()
         assert workers, "the seeds ran in worker processes"
         deadline = time.monotonic() + 15
         while not all(gone(w) for w in workers) and time.monotonic() < deadline:
@@ -435,6 +448,7 @@ def test_experiment_killed_at_random_stages_resumes_without_redoing_or_losing_wo
             now = stage_records(out)
             assert all(now[name] == record for name, record in earlier.items())
 
+    assert len(before_each_run) >= 2, "killed at least twice"
     before_last = stage_records(out)
     result = subprocess.run(command, capture_output=True, text=True, env=ENV, timeout=RUN_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
