@@ -281,6 +281,10 @@ TRAIN_BASE = ["--policy.type=repadapt", "--policy.device=cpu", "--policy.push_to
         ("--steps=abc", "`steps`: Couldn't parse 'abc' into an int"),
         ("--policy.review_prob=1.5", "`review_prob` must lie in [0, 1], got 1.5"),
         ("--policy.review_prob=-0.1", "`review_prob` must lie in [0, 1], got -0.1"),
+        (
+            "--policy.review_schedule=all",
+            "`review_schedule` must be one of ('shared', 'per_task'), got 'all'",
+        ),
         ("--policy.hidden_dim=x", "`policy.hidden_dim`: Couldn't parse 'x' into an int"),
         ("--policy.hidden_dim=0", "`hidden_dim` must be a positive integer, got 0"),
         ("--policy.type=nope", "argument --policy.type: invalid choice: 'nope'"),

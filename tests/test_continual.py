@@ -41,10 +41,11 @@ def test_outputs(run):
     assert {"results.json", "report.md", "continual.png"} <= {p.name for p in out.iterdir()}
     assert json.loads((out / "results.json").read_text())["methods"].keys() == {
         "repadapt",
+        "repadapt_per_task",
         "finetune",
         "joint",
     }
-    for name in ("repadapt", "finetune"):
+    for name in ("repadapt", "repadapt_per_task", "finetune"):
         r = results["methods"][name]
         assert [row["task"] for row in r["tasks"]] == TASKS
         assert r["average_forgetting"] == pytest.approx(
@@ -56,6 +57,11 @@ def test_outputs(run):
         assert set(r["track"][1]) == {"pendulum"}  # after task 2, task 1 was tracked
     assert results["methods"]["repadapt"]["review_prob"] == 0.1
     assert results["methods"]["finetune"]["review_prob"] == 0.0
+    for name, schedule in (("repadapt", "shared"), ("repadapt_per_task", "per_task")):
+        assert results["methods"][name]["review_schedule"] == schedule
+        last = json.loads((out / "stages" / f"{name}__adapt__02-window-open.json").read_text())
+        config = json.loads((out / last["result"]["checkpoint"] / "config.json").read_text())
+        assert config["review_schedule"] == schedule and config["review_prob"] == 0.1
     assert results["methods"]["joint"]["steps"] == 20 + 2 * 20
     report = (out / "report.md").read_text()
     assert "Continual World" in report and "| 3 | window-open |" in report

@@ -17,6 +17,7 @@ from policies.repadapt.algorithms import (
     contrastive_loss,
     negative_cosine_similarity,
     noisy_state_copy,
+    review_probability,
 )
 from policies.repadapt.networks import Discriminator, RepAdaptNetworks
 
@@ -165,6 +166,16 @@ def test_review_branch_frequency_matches_lambda():
     assert reviews / draws == pytest.approx(0.1, abs=0.01)
     assert not any(algorithm2_branch(0.0, gen) for _ in range(1000))
     assert all(algorithm2_branch(1.0, gen) for _ in range(1000))
+
+
+def test_review_probability_by_schedule_matches_hand_values():
+    assert review_probability(0.1, 1, 1, "shared") == review_probability(0.1, 1, 1, "per_task") == 0.1
+    assert review_probability(0.1, 9, 1, "shared") == 0.1
+    assert review_probability(0.1, 9, 1, "per_task") == pytest.approx(0.9 / 1.8)
+    assert review_probability(0.25, 3, 2, "per_task") == pytest.approx(0.75 / (0.75 + 1.5))
+    assert review_probability(0.0, 5, 1, "per_task") == 0.0
+    assert review_probability(1.0, 5, 1, "per_task") == 1.0
+    assert review_probability(0.3, 0, 1, "per_task") == 0.3
 
 
 def test_algorithm1_step_sums_its_terms():

@@ -293,6 +293,28 @@ def test_policy_keeps_adapting_to_a_third_task(datasets, tmp_path):
     assert again.config.target_tasks == ["reacher"]
 
 
+@pytest.mark.parametrize("schedule, want", [("shared", 0.3), ("per_task", 0.6 / (0.6 + 0.7))])
+def test_third_task_reviews_the_two_known_tasks_by_the_schedule(datasets, tmp_path, schedule, want):
+    """Two known tasks: "shared" reviews with lambda, "per_task" with 2 lambda / (2 lambda + 1 - lambda)."""
+    source = new_policy(datasets["pendulum"], review_schedule=schedule)
+    source.save_pretrained(tmp_path / "source")
+    adapt_from(tmp_path / "source", datasets["merged"]).save_pretrained(tmp_path / "second")
+    cfg = PreTrainedConfig.from_pretrained(tmp_path / "second", cli_overrides=["--review_prob=0.3"])
+    cfg.pretrained_path = tmp_path / "second"
+    third = make_policy(cfg, ds_meta=datasets["three"])
+    assert third.config.review_schedule == schedule
+    batch = batch_of(datasets["three"], 16)
+    torch.manual_seed(0)
+    branches = [third.forward(batch)[1]["branch"] for _ in range(400)]
+    assert sum(branches) / len(branches) == pytest.approx(want, abs=0.07)
+
+
+def test_unknown_review_schedule_is_refused_naming_the_choices():
+    match = r"`review_schedule` must be one of \('shared', 'per_task'\), got 'x'"
+    with pytest.raises(ValueError, match=match):
+        RepAdaptConfig(review_schedule="x")
+
+
 def test_first_task_normalisation_keeps_the_source_and_scales_later_tasks_by_it(datasets, tmp_path):
     source = new_policy(datasets["pendulum"], state_normalization="first_task")
     source.save_pretrained(tmp_path / "source")

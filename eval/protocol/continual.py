@@ -5,7 +5,10 @@ Algorithm 1; each next task ``i`` by Algorithm 2 from the previous checkpoint, o
 dataset of tasks 1..i (the tasks the checkpoint knows are reviewed with probability λ, task ``i``
 is the target). Methods:
 
-- ``repadapt``: λ = ``review_prob`` (paper: 0.1);
+- ``repadapt``: λ = ``review_prob`` (paper: 0.1), shared by all earlier tasks (each of the i - 1
+  known tasks gets about λ / (i - 1) of the iterations);
+- ``repadapt_per_task``: the same λ per earlier task (``--policy.review_schedule=per_task``: each
+  known task weighs λ against the new task's 1 - λ, so the review probability grows with i);
 - ``finetune``: λ = 0 on the same merged dataset. Nothing is reviewed: G, D and E get gradients
   from the new task's samples only; the earlier tasks' states enter only as stop-gradient
   negatives of the contrastive term (Algorithm 2, line 17), their actions never
@@ -57,6 +60,7 @@ METAWORLD_TEN = [
 ]
 CONTINUAL_METHODS = {
     "repadapt": "Agent + repetition adaptation (review λ)",
+    "repadapt_per_task": "Agent + repetition adaptation (review λ per known task)",
     "finetune": "Agent + fine-tuning (λ = 0)",
     "joint": "Agent, joint training on all tasks",
 }
@@ -83,7 +87,7 @@ class ContinualConfig:
         track_episodes: after each task, evaluate every earlier task on this many episodes (0: off).
         eval_batch_size: parallel simulators per evaluation.
         expert_noise: action noise of the experts when recording.
-        methods: which of ``repadapt``, ``finetune``, ``joint`` to run.
+        methods: which of ``repadapt``, ``repadapt_per_task``, ``finetune``, ``joint`` to run.
         jobs: methods run at the same time, each in its own single-threaded process.
     """
 
@@ -287,7 +291,8 @@ class Sequence:
     def chain(self, method: str, data: dict[str, Any], first: dict[str, Any]) -> dict[str, Any]:
         """Tasks 2..N by Algorithm 2, each from the previous checkpoint (``repadapt``/``finetune``)."""
         cfg, tasks = self.cfg, self.cfg.tasks
-        review = cfg.review_prob if method == "repadapt" else 0.0
+        review = cfg.review_prob if method.startswith("repadapt") else 0.0
+        schedule = "per_task" if method == "repadapt_per_task" else "shared"
         checkpoint, steps = first["checkpoint"], [{"task": tasks[0], "train_s": first["train_s"]}]
         after = [first["after"]]
         track: list[dict[str, Any]] = [{}]  # track[j][task]: success of an earlier task after task j
@@ -298,6 +303,7 @@ class Sequence:
                 [
                     f"--policy.path={checkpoint}",
                     f"--policy.review_prob={review}",
+                    f"--policy.review_schedule={schedule}",
                     "--dataset.repo_id=local/merged",
                     f"--dataset.root={data['merged_roots'][i]}",
                 ],
@@ -315,7 +321,9 @@ class Sequence:
             track.append(row)
         final = [self.evaluate(f"{method}/eval-final", checkpoint, t, cfg.eval_episodes) for t in tasks]
         after.append(final[-1])  # the last task's "right after" is the end of the sequence
-        return self._result(method, after, final, steps, track, review)
+        result = self._result(method, after, final, steps, track, review)
+        result["review_schedule"] = schedule
+        return result
 
     def joint(self, data: dict[str, Any]) -> dict[str, Any]:
         tasks = self.cfg.tasks

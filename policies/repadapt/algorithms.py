@@ -297,6 +297,22 @@ def algorithm1_step(
     return StepLosses(total, loss_e.detach(), loss_g.detach(), loss_d.detach(), bc.detach(), accuracy)
 
 
+def review_probability(review_prob: float, num_reviewed: int, num_targets: int, schedule: str) -> float:
+    """Algorithm 2's lambda when the policy knows several tasks (a departure: the paper has one).
+
+    The paper reviews its one source task with probability lambda. With k known tasks and m
+    targets, "shared" keeps lambda for all k together (each then gets about lambda / k of the
+    iterations); "per_task" gives each known task the weight lambda and each target 1 - lambda,
+    so the review branch is taken with p = k lambda / (k lambda + m (1 - lambda)): every known
+    task keeps the source's share of the two-task case relative to the target. For k = m = 1
+    both are lambda exactly.
+    """
+    if schedule == "shared" or num_reviewed == 0:
+        return review_prob
+    reviewed, learned = num_reviewed * review_prob, num_targets * (1.0 - review_prob)
+    return reviewed / (reviewed + learned) if reviewed + learned > 0 else review_prob
+
+
 def algorithm2_branch(review_prob: float, generator: torch.Generator | None = None) -> bool:
     """Algorithm 2, lines 9-10: n ~ U(0, 1); review the source task if n < lambda.
 

@@ -13,6 +13,7 @@ from .task_spec import TaskSpec
 
 DISCRIMINATOR_INPUTS = ("action", "state_action")
 STATE_NORMALIZATIONS = ("per_task", "first_task")
+REVIEW_SCHEDULES = ("shared", "per_task")
 
 
 @PreTrainedConfig.register_subclass("repadapt")
@@ -66,6 +67,12 @@ class RepAdaptConfig(PreTrainedConfig):
         review_prob: lambda of Algorithm 2, the probability that an adaptation iteration
             reviews the known tasks instead of learning the target (paper: 0.1). 0 is plain
             fine-tuning. Must lie in [0, 1].
+        review_schedule: How lambda carries over to more than one known task (the paper has one
+            source). "shared": every known task is reviewed together with probability lambda, so
+            each of k known tasks gets about lambda / k of the iterations. "per_task": each known
+            task weighs lambda against the target's 1 - lambda, so the review probability grows
+            with k (``algorithms.review_probability``). Both are exactly lambda with one source
+            and one target.
         state_normalization: How states are standardised before E. "per_task": each task by its
             own statistics (every task's states then look alike, centred at 0 with unit spread, and
             E has to tell them apart from small differences). "first_task": every task by the
@@ -113,6 +120,7 @@ class RepAdaptConfig(PreTrainedConfig):
     adversarial_weight: float = 1.0
     source_noise_std: float = 1.0
     review_prob: float = 0.1
+    review_schedule: str = "shared"
     adapt_positive_pairs: bool = True
     state_normalization: str = "first_task"
     state_std_floor: float = 1e-2
@@ -130,6 +138,10 @@ class RepAdaptConfig(PreTrainedConfig):
             raise ValueError(f"`n_obs_steps` must be 1 for repadapt, got {self.n_obs_steps}")
         if not 0.0 <= self.review_prob <= 1.0:
             raise ValueError(f"`review_prob` must lie in [0, 1], got {self.review_prob}")
+        if self.review_schedule not in REVIEW_SCHEDULES:
+            raise ValueError(
+                f"`review_schedule` must be one of {REVIEW_SCHEDULES}, got {self.review_schedule!r}"
+            )
         if self.state_normalization not in STATE_NORMALIZATIONS:
             raise ValueError(
                 f"`state_normalization` must be one of {STATE_NORMALIZATIONS}, "

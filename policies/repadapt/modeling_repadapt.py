@@ -34,6 +34,7 @@ from .algorithms import (
     algorithm2_branch,
     algorithm2_review_step,
     algorithm2_target_step,
+    review_probability,
 )
 from .configuration_repadapt import RepAdaptConfig
 from .dataset_checks import check_dataset, check_task_specs_fit
@@ -287,7 +288,10 @@ class RepAdaptPolicy(PreTrainedPolicy):
         if not cfg.target_tasks:
             losses = algorithm1_step(self.model, step_batch, cfg.source_noise_std, cfg.bc_weight, weights)
         else:
-            review = algorithm2_branch(cfg.review_prob)
+            p = review_probability(
+                cfg.review_prob, len(cfg.source_tasks), len(cfg.target_tasks), cfg.review_schedule
+            )
+            review = algorithm2_branch(p)
             step = algorithm2_review_step if review else algorithm2_target_step
             losses = step(
                 self.model,
