@@ -139,3 +139,25 @@ def test_report_only_writes_the_finished_methods_and_runs_nothing(finished, tmp_
     assert "curve" not in finetune and finetune["target_after"]["task"] == "cartpole"
     with pytest.raises(FileNotFoundError, match=r"--report_only: .* holds no experiment"):
         run_experiment(ExperimentConfig(output_dir=str(tmp_path / "none"), **more), progress=False)
+
+
+def test_ablations_run_on_the_ablation_seeds_only(tmp_path):
+    cfg = {
+        **TINY,
+        "seeds": [0, 1],
+        "methods": ["bc_review", "no_adversarial"],
+        "lambdas": [0.5],
+        "ablation_seeds": [1],
+        "rerun_episodes": 0,
+    }
+    results = run_experiment(ExperimentConfig(output_dir=str(tmp_path), **cfg), progress=False)
+    seeds = results["seeds"]
+    assert set(seeds["0"]["methods"]) == {"bc_review"}
+    assert set(seeds["1"]["methods"]) == {"bc_review", "no_adversarial", "repadapt_lambda0.5"}
+    records = {p.name for p in (tmp_path / "stages").iterdir()}
+    assert not any(r.startswith("seed0__") and ("no_adversarial" in r or "lambda" in r) for r in records)
+    assert {"seed1__adapt__no_adversarial.json", "seed1__adapt__repadapt_lambda0.5.json"} <= records
+    from eval.protocol.report import lambda_sweep
+
+    rows = lambda_sweep(json.loads((tmp_path / "results.json").read_text()))
+    assert [(r["lambda"], r["seeds"]) for r in rows] == [(0.5, 1)]  # its one seed
