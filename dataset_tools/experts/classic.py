@@ -10,6 +10,8 @@ model-based controller is exact, deterministic and instant, so we write them her
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
@@ -43,13 +45,20 @@ class PendulumExpert(Expert):
         self.w2 = w2
 
     def mean_action(self, obs: np.ndarray) -> np.ndarray:
-        cos_th, sin_th, thdot = obs[:, 0], obs[:, 1], obs[:, 2]
-        theta = np.arctan2(sin_th, cos_th)
-        energy = 0.5 * thdot**2 + self.w2 * (cos_th - 1.0)
-        pump = np.where(np.abs(thdot) < 1e-3, self.max_torque, 2.0 * thdot * (-energy))
-        balance = -(self.gain @ np.stack([theta, thdot]))[0]
-        torque = np.where(cos_th > self.balance_cos, balance, pump)
-        return np.clip(torque, -self.max_torque, self.max_torque)[:, None]
+        """Row by row in Python floats: evaluation calls it for 1-8 states a step, where a dozen
+        numpy calls on 3 numbers cost 25 µs against Pendulum's 14 µs step (this costs ~3 µs)."""
+        k_theta, k_thdot = float(self.gain[0, 0]), float(self.gain[0, 1])
+        w2, max_torque, balance_cos = self.w2, self.max_torque, self.balance_cos
+        torques = []
+        for cos_th, sin_th, thdot in obs[:, :3].tolist():
+            if cos_th > balance_cos:
+                torque = -(k_theta * math.atan2(sin_th, cos_th) + k_thdot * thdot)
+            elif abs(thdot) < 1e-3:
+                torque = max_torque
+            else:
+                torque = 2.0 * thdot * -(0.5 * thdot * thdot + w2 * (cos_th - 1.0))
+            torques.append(min(max(torque, -max_torque), max_torque))
+        return np.array(torques, dtype=np.float64).reshape(-1, 1)
 
 
 class CartPoleExpert(Expert):
