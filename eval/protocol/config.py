@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from dataset_tools.tasks import PAIRS, get_task
+from eval.protocol.flag_checks import require_at_least, require_probability
 
 
 @dataclass
@@ -82,8 +83,7 @@ class ExperimentConfig:
 
     def __post_init__(self) -> None:
         self.source_task, self.target_task = resolve_pair(self.pair)
-        if not 0.0 <= self.review_prob <= 1.0:
-            raise ValueError(f"--review_prob must lie in [0, 1], got {self.review_prob}")
+        require_probability("review_prob", self.review_prob)
         if self.preset not in PRESETS:
             raise ValueError(f"--preset must be one of {', '.join(PRESETS)}, got {self.preset!r}")
         unknown = [m for m in self.methods if not is_method(m)]
@@ -97,19 +97,21 @@ class ExperimentConfig:
         self.methods = self.methods + [
             name for name in (lambda_method_name(lam) for lam in self.lambdas) if name not in self.methods
         ]
-        for flag in (
-            "source_episodes",
-            "target_episodes",
-            "eval_episodes",
-            "source_steps",
-            "adapt_steps",
-            "batch_size",
-            "curve_every",
-            "curve_episodes",
-            "eval_batch_size",
-        ):
-            if getattr(self, flag) < 1:
-                raise ValueError(f"--{flag} must be >= 1, got {getattr(self, flag)}")
+        require_at_least(
+            self,
+            (
+                "source_episodes",
+                "target_episodes",
+                "eval_episodes",
+                "source_steps",
+                "adapt_steps",
+                "batch_size",
+                "curve_every",
+                "curve_episodes",
+                "eval_batch_size",
+            ),
+            1,
+        )
         if not self.seeds:
             raise ValueError("--seeds must name at least one seed")
 

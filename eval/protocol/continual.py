@@ -42,6 +42,7 @@ from typing import Any
 
 from dataset_tools.tasks import get_task
 from eval.protocol import training
+from eval.protocol.flag_checks import require_at_least, require_probability
 from eval.protocol.stages import StageStore, write_json_atomic
 
 logger = logging.getLogger(__name__)
@@ -129,19 +130,18 @@ class ContinualConfig:
             raise ValueError(
                 f"--methods: unknown {unknown or 'none given'}; choose from {', '.join(CONTINUAL_METHODS)}"
             )
-        if not 0.0 <= self.review_prob <= 1.0:
-            raise ValueError(f"--review_prob must lie in [0, 1], got {self.review_prob}")
-        for flag in ("demos", "first_steps", "adapt_steps", "batch_size", "eval_episodes"):
-            if getattr(self, flag) < 1:
-                raise ValueError(f"--{flag} must be >= 1, got {getattr(self, flag)}")
-        for flag in ("joint_steps", "after_episodes", "track_episodes"):
-            if getattr(self, flag) < 0:
-                raise ValueError(f"--{flag} must be >= 0, got {getattr(self, flag)}")
-        if self.eval_batch_size < 1 or self.jobs < 1:
-            flag = "eval_batch_size" if self.eval_batch_size < 1 else "jobs"
-            raise ValueError(f"--{flag} must be >= 1, got {getattr(self, flag)}")
-        if self.seed < 0:
-            raise ValueError(f"--seed must be >= 0, got {self.seed}")
+        require_probability("review_prob", self.review_prob)
+        at_least_one = (
+            "demos",
+            "first_steps",
+            "adapt_steps",
+            "batch_size",
+            "eval_episodes",
+            "eval_batch_size",
+            "jobs",
+        )
+        require_at_least(self, at_least_one, 1)
+        require_at_least(self, ("joint_steps", "after_episodes", "track_episodes", "seed"), 0)
 
     @property
     def total_joint_steps(self) -> int:
