@@ -111,10 +111,13 @@ def test_resuming_with_other_settings_is_refused_naming_them(finished):
 
 def test_a_lambda_sweep_and_the_paper_preset_resume_into_the_same_report(finished):
     out, _ = finished
-    more = {**TINY, "methods": [*TINY["methods"], "repadapt_paper"], "lambdas": [0.5]}
+    more = {**TINY, "methods": [*TINY["methods"], "repadapt_paper", "repadapt_cosine"], "lambdas": [0.5]}
     results = run_experiment(ExperimentConfig(output_dir=str(out), **more), progress=False)
     ran = results["this_run"]["stages_run"]
-    assert ran and all("lambda0.5" in stage or "paper" in stage for stage in ran), ran
+    assert ran and all(any(k in stage for k in ("lambda0.5", "paper", "cosine")) for stage in ran), ran
+    adapted = out / "work/seed0/adapt/repadapt_cosine"
+    cosine = json.loads(next(adapted.rglob("train_config.json")).read_text())
+    assert cosine["policy"]["lr_schedule"] == "cosine" and cosine["scheduler"]["num_warmup_steps"] == 0
     methods = results["seeds"]["0"]["methods"]
     assert methods["repadapt_lambda0.5"]["adapt"]["review_prob"] == 0.5
     assert methods["repadapt_paper"]["adapt"]["review_prob"] == 0.1

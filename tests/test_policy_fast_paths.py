@@ -90,3 +90,37 @@ def test_repadapt_train_with_use_amp_runs_the_forward_pass_under_bf16_autocast(m
     assert seen == [(True, torch.bfloat16)] * 10
     weights = load_file(pretrained / "model.safetensors")
     assert all(w.dtype == torch.float32 and torch.isfinite(w).all() for w in weights.values())
+
+
+@pytest.mark.parametrize("schedule, last_lr", [("constant", 1e-4), ("cosine", 1e-6)])
+def test_lr_schedule_decays_over_the_runs_steps(merged, tmp_path, schedule, last_lr):
+    """cosine: the rate falls from optimizer_lr to optimizer_lr * lr_final_ratio over --steps."""
+    import json
+
+    cfg = TrainPipelineConfig(
+        dataset=DatasetConfig(repo_id="local/merged", root=str(merged)),
+        policy=RepAdaptConfig(device="cpu", push_to_hub=False, hidden_dim=32, lr_schedule=schedule),
+        output_dir=tmp_path / schedule,
+        steps=30,
+        batch_size=32,
+        save_freq=30,
+        log_freq=0,
+        env_eval_freq=0,
+        num_workers=0,
+    )
+    pretrained = train_fast.train(cfg)
+    state = pretrained.parent / "training_state"
+    groups = json.loads((state / "optimizer_param_groups.json").read_text())
+    assert groups[0]["lr"] == pytest.approx(last_lr, rel=1e-6)
+    assert (state / "scheduler_state.json").exists() == (schedule == "cosine")
+    saved = json.loads((pretrained / "train_config.json").read_text())
+    assert (saved["scheduler"] or {}).get("type") == (
+        "cosine_decay_with_warmup" if schedule == "cosine" else None
+    )
+
+
+def test_unknown_lr_schedule_is_refused_naming_the_choices():
+    with pytest.raises(
+        ValueError, match=r"`lr_schedule` must be one of \('constant', 'cosine'\), got 'step'"
+    ):
+        RepAdaptConfig(lr_schedule="step")

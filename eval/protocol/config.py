@@ -187,6 +187,14 @@ METHODS: dict[str, Method] = {
         True,
         {"adversarial_weight": "0.0"},
     ),
+    "repadapt_cosine": Method(
+        "repadapt_cosine",
+        "Agent, cosine learning-rate decay (--policy.lr_schedule=cosine) + review",
+        "repadapt",
+        "cosine",
+        True,
+        {"lr_schedule": "cosine"},
+    ),
     "repadapt_finetune": Method(
         "repadapt_finetune", "Agent + fine-tuning (λ = 0)", "repadapt", "agent", False
     ),

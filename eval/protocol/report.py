@@ -14,6 +14,7 @@ from eval.protocol.config import LAMBDA_PREFIX, get_method
 TABLE_METHODS = [
     "repadapt",
     "repadapt_paper",
+    "repadapt_cosine",
     "repadapt_finetune",
     "no_contrastive",
     "no_adversarial",

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.configs.types import FeatureType
 from lerobot.optim import AdamConfig
+from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from .task_spec import TaskSpec
@@ -14,6 +15,7 @@ from .task_spec import TaskSpec
 DISCRIMINATOR_INPUTS = ("action", "state_action")
 STATE_NORMALIZATIONS = ("per_task", "first_task")
 REVIEW_SCHEDULES = ("shared", "per_task")
+LR_SCHEDULES = ("constant", "cosine")
 
 
 @PreTrainedConfig.register_subclass("repadapt")
@@ -91,6 +93,11 @@ class RepAdaptConfig(PreTrainedConfig):
             adaptation (a departure: the paper's Algorithm 2 has negative pairs only, under
             which the embedding can only repel).
         optimizer_lr: Learning rate of the single Adam optimizer (paper 5.1.3: 1e-4).
+        lr_schedule: "constant" (the paper gives one rate, no schedule) or "cosine": the rate decays
+            from ``optimizer_lr`` to ``optimizer_lr * lr_final_ratio`` over each run's ``--steps``
+            (LeRobot's ``CosineDecayWithWarmupSchedulerConfig``, no warm-up), so a run ends on
+            small steps instead of wherever the adversarial game has swung to.
+        lr_final_ratio: The cosine schedule's last rate as a fraction of ``optimizer_lr``.
         optimizer_betas: Adam betas.
         optimizer_weight_decay: Adam weight decay.
         optimizer_grad_clip_norm: Gradient clipping norm applied by the trainer (0 disables).
@@ -131,6 +138,8 @@ class RepAdaptConfig(PreTrainedConfig):
     optimizer_betas: tuple[float, float] = (0.9, 0.999)
     optimizer_weight_decay: float = 0.0
     optimizer_grad_clip_norm: float = 10.0
+    lr_schedule: str = "constant"
+    lr_final_ratio: float = 0.01
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -138,6 +147,10 @@ class RepAdaptConfig(PreTrainedConfig):
             raise ValueError(f"`n_obs_steps` must be 1 for repadapt, got {self.n_obs_steps}")
         if not 0.0 <= self.review_prob <= 1.0:
             raise ValueError(f"`review_prob` must lie in [0, 1], got {self.review_prob}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"`lr_schedule` must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if not 0.0 < self.lr_final_ratio <= 1.0:
+            raise ValueError(f"`lr_final_ratio` must lie in (0, 1], got {self.lr_final_ratio}")
         if self.review_schedule not in REVIEW_SCHEDULES:
             raise ValueError(
                 f"`review_schedule` must be one of {REVIEW_SCHEDULES}, got {self.review_schedule!r}"
@@ -211,8 +224,16 @@ class RepAdaptConfig(PreTrainedConfig):
             grad_clip_norm=self.optimizer_grad_clip_norm,
         )
 
-    def get_scheduler_preset(self) -> None:
-        return None
+    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig | None:
+        if self.lr_schedule == "constant":
+            return None
+        # num_decay_steps above any run's --steps: LeRobot then fits the decay to the run's steps
+        return CosineDecayWithWarmupSchedulerConfig(
+            num_warmup_steps=0,
+            num_decay_steps=10**12,
+            peak_lr=self.optimizer_lr,
+            decay_lr=self.optimizer_lr * self.lr_final_ratio,
+        )
 
     def validate_features(self) -> None:
         state = (self.input_features or {}).get(OBS_STATE)
