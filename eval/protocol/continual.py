@@ -5,10 +5,12 @@ Algorithm 1; each next task ``i`` by Algorithm 2 from the previous checkpoint, o
 dataset of tasks 1..i (the tasks the checkpoint knows are reviewed with probability λ, task ``i``
 is the target). Methods:
 
-- ``repadapt``: λ = ``review_prob`` (paper: 0.1), shared by all earlier tasks (each of the i - 1
-  known tasks gets about λ / (i - 1) of the iterations);
-- ``repadapt_per_task``: the same λ per earlier task (``--policy.review_schedule=per_task``: each
-  known task weighs λ against the new task's 1 - λ, so the review probability grows with i);
+- ``repadapt``: λ = ``review_prob`` (paper: 0.1), shared by all earlier tasks
+  (``--policy.review_schedule=shared``: each of the i - 1 known tasks gets about λ / (i - 1) of
+  the iterations);
+- ``repadapt_per_task``: the same λ per earlier task (``--policy.review_schedule=per_task``, the
+  policy's default: each known task weighs λ against the new task's 1 - λ, so the review
+  probability grows with i);
 - ``finetune``: λ = 0 on the same merged dataset. Nothing is reviewed: G, D and E get gradients
   from the new task's samples only; the earlier tasks' states enter only as stop-gradient
   negatives of the contrastive term (Algorithm 2, line 17), their actions never
@@ -60,8 +62,8 @@ METAWORLD_TEN = [
     "faucet-close-v3",
 ]
 CONTINUAL_METHODS = {
-    "repadapt": "Agent + repetition adaptation (review λ)",
-    "repadapt_per_task": "Agent + repetition adaptation (review λ per known task)",
+    "repadapt": "Agent + repetition adaptation (review λ shared by the known tasks)",
+    "repadapt_per_task": "Agent + repetition adaptation (review λ per known task, the default)",
     "finetune": "Agent + fine-tuning (λ = 0)",
     "joint": "Agent, joint training on all tasks",
 }

@@ -74,7 +74,9 @@ class RepAdaptConfig(PreTrainedConfig):
             each of k known tasks gets about lambda / k of the iterations. "per_task": each known
             task weighs lambda against the target's 1 - lambda, so the review probability grows
             with k (``algorithms.review_probability``). Both are exactly lambda with one source
-            and one target.
+            and one target. Default "per_task", measured on ten Meta-World tasks in sequence
+            (seeds 0 and 1): 100% average final success and -1.1 / 0.2 points forgetting, where
+            "shared" kept 81% and forgot 21.1 points (benchmarks/RESULTS.md).
         state_normalization: How states are standardised before E. "per_task": each task by its
             own statistics (every task's states then look alike, centred at 0 with unit spread, and
             E has to tell them apart from small differences). "first_task": every task by the
@@ -127,7 +129,7 @@ class RepAdaptConfig(PreTrainedConfig):
     adversarial_weight: float = 1.0
     source_noise_std: float = 1.0
     review_prob: float = 0.1
-    review_schedule: str = "shared"
+    review_schedule: str = "per_task"
     adapt_positive_pairs: bool = True
     state_normalization: str = "first_task"
     state_std_floor: float = 1e-2
