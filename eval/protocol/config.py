@@ -195,6 +195,14 @@ METHODS: dict[str, Method] = {
         True,
         {"lr_schedule": "cosine"},
     ),
+    "repadapt_light_adversarial": Method(
+        "repadapt_light_adversarial",
+        "Agent, L_GD weighted 0.1 (--policy.adversarial_weight=0.1) + review",
+        "repadapt",
+        "light_adversarial",
+        True,
+        {"adversarial_weight": "0.1"},
+    ),
     "repadapt_finetune": Method(
         "repadapt_finetune", "Agent + fine-tuning (λ = 0)", "repadapt", "agent", False
     ),

@@ -15,6 +15,7 @@ TABLE_METHODS = [
     "repadapt",
     "repadapt_paper",
     "repadapt_cosine",
+    "repadapt_light_adversarial",
     "repadapt_finetune",
     "no_contrastive",
     "no_adversarial",
