@@ -129,6 +129,17 @@ def test_a_lambda_sweep_and_the_paper_preset_resume_into_the_same_report(finishe
     assert (out / "lambda_sweep.png").stat().st_size > 1000
 
 
+def test_a_resumed_run_with_fewer_methods_keeps_the_earlier_ones_in_the_report(finished):
+    out, first = finished
+    fewer = {**TINY, "methods": ["expert"]}
+    results = run_experiment(ExperimentConfig(output_dir=str(out), **fewer), progress=False)
+    assert results["this_run"]["stages_run"] == []
+    kept = json.loads((out / "results.json").read_text())["seeds"]["0"]["methods"]
+    assert set(first["seeds"]["0"]["methods"]) <= set(kept)
+    assert kept["repadapt"]["target_after"] == first["seeds"]["0"]["methods"]["repadapt"]["target_after"]
+    assert "| Agent + repetition adaptation (ours) |" in (out / "report.md").read_text()
+
+
 def test_report_only_writes_the_finished_methods_and_runs_nothing(finished, tmp_path):
     out, _ = finished
     more = {**TINY, "methods": [*TINY["methods"], "bc_finetune"], "ablation_seeds": [0], "report_only": True}

@@ -352,6 +352,8 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = True) -> dict[str, An
             else:
                 per_seed = _run_seeds_in_parallel(cfg, jobs, bar)
         ran = store.ran + _ran_by_workers(per_seed)
+        if not cfg.report_only:  # --report_only reports exactly the stages finished
+            _keep_earlier_methods(per_seed, out / "results.json")
         results = {
             "config": {k: v for k, v in vars(cfg).items()},
             "pair": cfg.pair_name,
@@ -369,6 +371,26 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = True) -> dict[str, An
         write_json_atomic(out / "results.json", results)
         write_outputs(results, out)
     return results
+
+
+def _keep_earlier_methods(per_seed: dict[str, Any], path: Path) -> None:
+    """Add to ``per_seed`` the seeds and methods of an earlier run's ``results.json`` this run left out.
+
+    A resumed run may name fewer ``--seeds``/``--methods`` (an ablation added on its own); the
+    report then still shows every method finished so far. This run's results win where both have one.
+    """
+    if not path.is_file():
+        return
+    try:
+        earlier = json.loads(path.read_text()).get("seeds", {})
+    except (json.JSONDecodeError, AttributeError):
+        return
+    for seed, old in earlier.items():
+        mine = per_seed.setdefault(seed, {"data": old.get("data"), "methods": {}})
+        if mine.get("data") is None:
+            mine["data"] = old.get("data")
+        for name, result in old.get("methods", {}).items():
+            mine["methods"].setdefault(name, result)
 
 
 # Settings that do not change any stage's result: a rerun may change them freely.
