@@ -10,11 +10,31 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from lerobot.configs.default import DatasetConfig
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.configs.train import TrainPipelineConfig
 from lerobot.datasets import LeRobotDataset
 
 from policies.repadapt.task_spec import TaskSpec, write_task_specs
 
 FPS = 10
+
+
+def fast_train_config(
+    repo_id: str, root: Path, policy: PreTrainedConfig, output_dir: Path, steps: int, log_freq: int
+) -> TrainPipelineConfig:
+    """repadapt-train's configuration for a tiny test run: batch 32, one checkpoint at the end."""
+    return TrainPipelineConfig(
+        dataset=DatasetConfig(repo_id=repo_id, root=str(root)),
+        policy=policy,
+        output_dir=output_dir,
+        steps=steps,
+        batch_size=32,
+        save_freq=steps,
+        log_freq=log_freq,
+        env_eval_freq=0,
+        num_workers=0,
+    )
 
 
 def pendulum_episode(episode: int, steps: int) -> tuple[np.ndarray, np.ndarray]:

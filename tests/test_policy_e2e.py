@@ -9,11 +9,9 @@ from pathlib import Path
 import pytest
 import torch
 from lerobot.configs import FeatureType, PolicyFeature, PreTrainedConfig
-from lerobot.configs.default import DatasetConfig
-from lerobot.configs.train import TrainPipelineConfig
 from lerobot.policies import make_pre_post_processors
 from lerobot.policies.factory import get_policy_class
-from policy_fixtures import make_merged_dataset, make_pendulum_dataset
+from policy_fixtures import fast_train_config, make_merged_dataset, make_pendulum_dataset
 from safetensors.torch import load_file
 
 from policies.repadapt import train_fast
@@ -202,16 +200,8 @@ def test_repadapt_train_with_the_same_seed_gives_the_same_weights(data, tmp_path
 
 def test_train_function_runs_source_and_adaptation_from_python(data, tmp_path):
     def run(policy, dataset: str, out: str) -> Path:
-        cfg = TrainPipelineConfig(
-            dataset=DatasetConfig(repo_id=f"local/{dataset}", root=str(data[dataset])),
-            policy=policy,
-            output_dir=tmp_path / out,
-            steps=20,
-            batch_size=32,
-            save_freq=20,
-            log_freq=10,
-            env_eval_freq=0,
-            num_workers=0,
+        cfg = fast_train_config(
+            f"local/{dataset}", data[dataset], policy, tmp_path / out, steps=20, log_freq=10
         )
         return train_fast.train(cfg)
 

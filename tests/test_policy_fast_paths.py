@@ -4,11 +4,9 @@ import contextlib
 
 import pytest
 import torch
-from lerobot.configs.default import DatasetConfig
-from lerobot.configs.train import TrainPipelineConfig
 from lerobot.datasets import LeRobotDataset
 from lerobot.policies import make_policy
-from policy_fixtures import make_merged_dataset
+from policy_fixtures import fast_train_config, make_merged_dataset
 from safetensors.torch import load_file
 
 from policies.repadapt import train_fast
@@ -75,17 +73,8 @@ def test_repadapt_train_with_use_amp_runs_the_forward_pass_under_bf16_autocast(m
         return original(self, batch)
 
     monkeypatch.setattr(RepAdaptPolicy, "forward", spy)
-    cfg = TrainPipelineConfig(
-        dataset=DatasetConfig(repo_id="local/merged", root=str(merged)),
-        policy=RepAdaptConfig(device="cpu", push_to_hub=False, hidden_dim=32, use_amp=True),
-        output_dir=tmp_path / "amp",
-        steps=10,
-        batch_size=32,
-        save_freq=10,
-        log_freq=5,
-        env_eval_freq=0,
-        num_workers=0,
-    )
+    policy = RepAdaptConfig(device="cpu", push_to_hub=False, hidden_dim=32, use_amp=True)
+    cfg = fast_train_config("local/merged", merged, policy, tmp_path / "amp", steps=10, log_freq=5)
     pretrained = train_fast.train(cfg)
     assert seen == [(True, torch.bfloat16)] * 10
     weights = load_file(pretrained / "model.safetensors")
@@ -97,17 +86,8 @@ def test_lr_schedule_decays_over_the_runs_steps(merged, tmp_path, schedule, last
     """cosine: the rate falls from optimizer_lr to optimizer_lr * lr_final_ratio over --steps."""
     import json
 
-    cfg = TrainPipelineConfig(
-        dataset=DatasetConfig(repo_id="local/merged", root=str(merged)),
-        policy=RepAdaptConfig(device="cpu", push_to_hub=False, hidden_dim=32, lr_schedule=schedule),
-        output_dir=tmp_path / schedule,
-        steps=30,
-        batch_size=32,
-        save_freq=30,
-        log_freq=0,
-        env_eval_freq=0,
-        num_workers=0,
-    )
+    policy = RepAdaptConfig(device="cpu", push_to_hub=False, hidden_dim=32, lr_schedule=schedule)
+    cfg = fast_train_config("local/merged", merged, policy, tmp_path / schedule, steps=30, log_freq=0)
     pretrained = train_fast.train(cfg)
     state = pretrained.parent / "training_state"
     groups = json.loads((state / "optimizer_param_groups.json").read_text())
@@ -124,3 +104,8 @@ def test_unknown_lr_schedule_is_refused_naming_the_choices():
         ValueError, match=r"`lr_schedule` must be one of \('constant', 'cosine'\), got 'step'"
     ):
         RepAdaptConfig(lr_schedule="step")
+
+
+def test_lr_final_ratio_outside_its_range_is_refused():
+    with pytest.raises(ValueError, match=r"`lr_final_ratio` must lie in \(0, 1\], got 0.0"):
+        RepAdaptConfig(lr_final_ratio=0.0)
