@@ -138,13 +138,12 @@ def main() -> None:
     parser.add_argument("--reuse_source", default=None, help="the main run's output directory")
     args = parser.parse_args()
     methods = args.methods.split(",")
+    seeds = [int(x) for x in args.seeds.split(",")]
     rows: list[dict] = []
     for n in (int(x) for x in args.demos.split(",")):
         out_dir = Path(f"outputs/few-demos/{args.pair}-{n}")
         if args.reuse_source:
-            copied = reuse_source_stages(
-                Path(args.reuse_source), out_dir, [int(x) for x in args.seeds.split(",")]
-            )
+            copied = reuse_source_stages(Path(args.reuse_source), out_dir, seeds)
             print(f"few_demos: {len(copied)} source stages reused from {args.reuse_source}")
         cfg = draccus.parse(
             config_class=ExperimentConfig,
@@ -160,7 +159,7 @@ def main() -> None:
         )
         results = run_experiment(cfg)
         if args.reuse_source:
-            check_same_source_data(Path(args.reuse_source), out_dir, [int(x) for x in args.seeds.split(",")])
+            check_same_source_data(Path(args.reuse_source), out_dir, seeds)
         rows += _rows(results, methods, n)
     if args.main:
         main_results = json.loads(Path(args.main).read_text())
