@@ -36,7 +36,7 @@ class Expert(ABC):
         if self.noise_std > 0:
             half_width = (self.action_high - self.action_low) / 2
             action = action + self.rng.normal(0.0, self.noise_std, size=action.shape) * half_width
-        # np.clip's wrapper costs ~4 µs a call; the two ufuncs select the same values in ~1.5 µs
+        # the same values as np.clip, cheaper per call (2.0 vs 2.7 µs, benchmarks/small_call_costs.py)
         action = np.minimum(np.maximum(action, self.action_low), self.action_high).astype(np.float32)
         return action if obs.ndim > 1 else action[0]
 

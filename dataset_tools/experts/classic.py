@@ -46,7 +46,8 @@ class PendulumExpert(Expert):
 
     def mean_action(self, obs: np.ndarray) -> np.ndarray:
         """Row by row in Python floats: evaluation calls it for 1-8 states a step, where a dozen
-        numpy calls on 3 numbers cost 25 µs against Pendulum's 14 µs step (this costs ~3 µs)."""
+        numpy calls on 3 numbers cost 15 µs against Pendulum's 14 µs step (this costs 2 µs;
+        benchmarks/small_call_costs.py)."""
         k_theta, k_thdot = float(self.gain[0, 0]), float(self.gain[0, 1])
         w2, max_torque, balance_cos = self.w2, self.max_torque, self.balance_cos
         torques = []
