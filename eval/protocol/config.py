@@ -203,6 +203,14 @@ METHODS: dict[str, Method] = {
         True,
         {"adversarial_weight": "0.1"},
     ),
+    "repadapt_averaged": Method(
+        "repadapt_averaged",
+        "Agent, E and G weights averaged (--policy.ema_decay=0.999) + review",
+        "repadapt",
+        "averaged",
+        True,
+        {"ema_decay": "0.999"},
+    ),
     "repadapt_finetune": Method(
         "repadapt_finetune", "Agent + fine-tuning (λ = 0)", "repadapt", "agent", False
     ),

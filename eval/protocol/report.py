@@ -16,6 +16,7 @@ TABLE_METHODS = [
     "repadapt_paper",
     "repadapt_cosine",
     "repadapt_light_adversarial",
+    "repadapt_averaged",
     "repadapt_finetune",
     "no_contrastive",
     "no_adversarial",

@@ -100,6 +100,14 @@ class RepAdaptConfig(PreTrainedConfig):
             (LeRobot's ``CosineDecayWithWarmupSchedulerConfig``, no warm-up), so a run ends on
             small steps instead of wherever the adversarial game has swung to.
         lr_final_ratio: The cosine schedule's last rate as a fraction of ``optimizer_lr``.
+        ema_decay: Act with an exponential moving average of E's and G's weights (decay per
+            optimizer step; 0 switches it off and the policy acts with the trained weights).
+            Not in the paper: a min-max game need not settle, and the weights at the last step
+            are wherever it has swung to (Door -> Hammer's adaptation curve went 80 -> 100 ->
+            20 -> 70% on one seed); averaging the iterates is the standard repair for GANs
+            (Yazici et al., ICLR 2019). Training still updates and uses the trained weights;
+            only acting (``select_action``, ``embed``, the checkpoints' evaluation) reads the
+            average, kept by ``torch.optim.swa_utils.AveragedModel`` and saved with the policy.
         optimizer_betas: Adam betas.
         optimizer_weight_decay: Adam weight decay.
         optimizer_grad_clip_norm: Gradient clipping norm applied by the trainer (0 disables).
@@ -142,6 +150,7 @@ class RepAdaptConfig(PreTrainedConfig):
     optimizer_grad_clip_norm: float = 10.0
     lr_schedule: str = "constant"
     lr_final_ratio: float = 0.01
+    ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -153,6 +162,8 @@ class RepAdaptConfig(PreTrainedConfig):
             raise ValueError(f"`lr_schedule` must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if not 0.0 < self.lr_final_ratio <= 1.0:
             raise ValueError(f"`lr_final_ratio` must lie in (0, 1], got {self.lr_final_ratio}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"`ema_decay` must lie in [0, 1), got {self.ema_decay}")
         if self.review_schedule not in REVIEW_SCHEDULES:
             raise ValueError(
                 f"`review_schedule` must be one of {REVIEW_SCHEDULES}, got {self.review_schedule!r}"

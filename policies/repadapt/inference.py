@@ -77,8 +77,8 @@ class RepAdaptInference:
     @classmethod
     def from_policy(cls, policy) -> RepAdaptInference:
         """Copy the weights and per-task tables of ``policy`` (raises :class:`UnsupportedNetwork`)."""
-        model = policy.model
-        encoder, generator = _layers(model.encoder.net), _layers(model.generator.net)
+        acting_encoder, acting_generator = policy.acting_networks()
+        encoder, generator = _layers(acting_encoder.net), _layers(acting_generator.net)
 
         def table(name: str) -> np.ndarray:
             return getattr(policy, name).detach().to("cpu").float().numpy()

@@ -25,7 +25,8 @@ from lerobot.policies.utils import log_model_loading_keys
 from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot.utils.device_utils import resolve_safetensors_device
 from safetensors.torch import load_file
-from torch import Tensor
+from torch import Tensor, nn
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from .algorithms import (
     LossWeights,
@@ -44,6 +45,12 @@ from .task_spec import TaskSpec, read_task_specs
 logger = logging.getLogger(__name__)
 
 MIN_STD = 1e-6  # a statistic below this is a constant feature: it is centred, not scaled
+AVERAGED_PREFIX = "averaged."  # state-dict keys of the weight average (``ema_decay`` > 0)
+
+
+def acting_part(model: RepAdaptNetworks) -> nn.ModuleDict:
+    """E and G of ``model`` (the networks that act; D only trains), sharing its parameters."""
+    return nn.ModuleDict({"encoder": model.encoder, "generator": model.generator})
 
 
 def add_dataset_tasks(
@@ -154,6 +161,12 @@ class RepAdaptPolicy(PreTrainedPolicy):
             num_hidden_layers=config.num_hidden_layers,
             discriminator_uses_state=config.discriminator_input == "state_action",
         )
+        self.averaged: AveragedModel | None = None
+        if config.ema_decay > 0:
+            self.averaged = AveragedModel(
+                acting_part(self.model), multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay)
+            )
+            self.averaged.requires_grad_(False)
         self._register_task_tables()
 
     # --- per-task tables ---------------------------------------------------------------------
@@ -268,7 +281,19 @@ class RepAdaptPolicy(PreTrainedPolicy):
     # --- LeRobot contract ----------------------------------------------------------------------
 
     def get_optim_params(self) -> dict:
-        return self.parameters()
+        return self.model.parameters()
+
+    def acting_networks(self) -> tuple[nn.Module, nn.Module]:
+        """(E, G) that act: the weight average when ``ema_decay`` > 0, else the trained ones."""
+        if self.averaged is None:
+            return self.model.encoder, self.model.generator
+        return self.averaged.module["encoder"], self.averaged.module["generator"]
+
+    @torch.no_grad()
+    def update(self) -> None:
+        """After each optimizer step (LeRobot's hook): fold the new E and G into the average."""
+        if self.averaged is not None:
+            self.averaged.update_parameters(acting_part(self.model))
 
     def reset(self) -> None:
         """Nothing to clear: the policy acts on the current state only."""
@@ -318,7 +343,8 @@ class RepAdaptPolicy(PreTrainedPolicy):
         state = _as_2d(batch[OBS_STATE])
         ids = self.task_ids(batch.get("task"), state.shape[0], state.shape[-1])
         norm_state, _ = self.normalize_state(state, ids)
-        return self.unnormalize_action(self.model.act(norm_state), ids)
+        encoder, generator = self.acting_networks()
+        return self.unnormalize_action(generator(encoder(norm_state)), ids)
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Any], **kwargs: Any) -> Tensor:
@@ -331,7 +357,7 @@ class RepAdaptPolicy(PreTrainedPolicy):
         states = _as_2d(states).to(self.state_mean.device)
         ids = self.task_ids(tasks, states.shape[0], states.shape[-1])
         norm_state, _ = self.normalize_state(states, ids)
-        return self.model.encoder(norm_state)
+        return self.acting_networks()[0](norm_state)
 
     # --- loading ---------------------------------------------------------------------------------
 
@@ -346,7 +372,36 @@ class RepAdaptPolicy(PreTrainedPolicy):
         returns exactly the checkpoint's actions on the checkpoint's tasks.
         """
         state = load_file(model_file, device=str(resolve_safetensors_device(map_location)))
+        state = _fit_weight_average(model, state)
         state = pad_state_dict_to(model.state_dict(), state)
         missing, unexpected = model.load_state_dict(state, strict=strict)
         log_model_loading_keys(missing, unexpected)
         return model
+
+
+def _fit_weight_average(model: RepAdaptPolicy, state: dict[str, Tensor]) -> dict[str, Tensor]:
+    """Make a checkpoint's weight average fit ``model``'s ``ema_decay`` setting.
+
+    A checkpoint without an average, loaded with ``ema_decay`` > 0, starts the average from its
+    trained E and G (as a fresh policy does). A checkpoint with an average, loaded with
+    ``ema_decay`` = 0, continues from the averaged E and G, the weights its evaluation used.
+    """
+    averaged = {k: v for k, v in state.items() if k.startswith(AVERAGED_PREFIX)}
+    state = {k: v for k, v in state.items() if k not in averaged}
+    if model.averaged is None:
+        if averaged:
+            logger.info("repadapt: ema_decay=0, continuing from the checkpoint's averaged E and G")
+            module = AVERAGED_PREFIX + "module."
+            state.update(
+                {"model." + k[len(module) :]: v for k, v in averaged.items() if k.startswith(module)}
+            )
+        return state
+    if not averaged:
+        module = AVERAGED_PREFIX + "module."
+        averaged = {
+            module + k[len("model.") :]: v
+            for k, v in state.items()
+            if k.startswith(("model.encoder.", "model.generator."))
+        }
+        averaged[AVERAGED_PREFIX + "n_averaged"] = torch.tensor(1, dtype=torch.long)
+    return {**state, **averaged}

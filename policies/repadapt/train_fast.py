@@ -322,6 +322,7 @@ def train(cfg: TrainPipelineConfig) -> Path:
             torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip, foreach=True)
         optimizer.step()
         optimizer.zero_grad(set_to_none=True)
+        policy.update()
         if scheduler is not None:
             scheduler.step()
         step += 1
