@@ -6,6 +6,7 @@ import json
 import os
 
 import pytest
+from safetensors.torch import load_file
 
 from eval.protocol.cli import main
 from eval.protocol.config import ExperimentConfig
@@ -111,10 +112,18 @@ def test_resuming_with_other_settings_is_refused_naming_them(finished):
 
 def test_a_lambda_sweep_and_the_paper_preset_resume_into_the_same_report(finished):
     out, _ = finished
-    more = {**TINY, "methods": [*TINY["methods"], "repadapt_paper", "repadapt_cosine"], "lambdas": [0.5]}
+    more = {
+        **TINY,
+        "methods": [*TINY["methods"], "repadapt_paper", "repadapt_cosine", "repadapt_averaged"],
+        "lambdas": [0.5],
+    }
     results = run_experiment(ExperimentConfig(output_dir=str(out), **more), progress=False)
     ran = results["this_run"]["stages_run"]
-    assert ran and all(any(k in stage for k in ("lambda0.5", "paper", "cosine")) for stage in ran), ran
+    new = ("lambda0.5", "paper", "cosine", "averaged")
+    assert ran and all(any(k in stage for k in new) for stage in ran), ran
+    averaged = next((out / "work/seed0/adapt/repadapt_averaged").rglob("model.safetensors"))
+    assert json.loads((averaged.parent / "config.json").read_text())["ema_decay"] == 0.999
+    assert int(load_file(averaged)["averaged.n_averaged"]) == TINY["source_steps"] + TINY["adapt_steps"]
     adapted = out / "work/seed0/adapt/repadapt_cosine"
     cosine = json.loads(next(adapted.rglob("train_config.json")).read_text())
     assert cosine["policy"]["lr_schedule"] == "cosine" and cosine["scheduler"]["num_warmup_steps"] == 0

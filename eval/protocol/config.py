@@ -224,6 +224,7 @@ METHODS: dict[str, Method] = {
 
 
 LAMBDA_PREFIX = "repadapt_lambda"
+AVERAGED_LAMBDA_PREFIX = "repadapt_averaged_lambda"
 ABLATIONS = ("no_contrastive", "no_adversarial")
 
 
@@ -231,17 +232,28 @@ def lambda_method_name(lam: float) -> str:
     return f"{LAMBDA_PREFIX}{lam:g}"
 
 
+def _lambda_in(name: str, prefix: str) -> float | None:
+    """λ of a method named ``<prefix><λ>``, or None when the name is not one."""
+    if not name.startswith(prefix):
+        return None
+    try:
+        lam = float(name[len(prefix) :])
+    except ValueError:
+        return None
+    return lam if 0.0 <= lam <= 1.0 else None
+
+
 def get_method(name: str) -> Method:
-    """A method by name: one of ``METHODS``, or ``repadapt_lambda<λ>`` (the agent with that λ)."""
+    """A method by name: one of ``METHODS``, ``repadapt_lambda<λ>`` (the agent with that λ) or
+    ``repadapt_averaged_lambda<λ>`` (``repadapt_averaged`` with that λ, the same source)."""
     if name in METHODS:
         return METHODS[name]
-    if name.startswith(LAMBDA_PREFIX):
-        try:
-            lam = float(name[len(LAMBDA_PREFIX) :])
-        except ValueError:
-            lam = -1.0
-        if 0.0 <= lam <= 1.0:
-            return Method(name, f"Agent + review, λ = {lam:g}", "repadapt", "agent", True, review_prob=lam)
+    if (lam := _lambda_in(name, LAMBDA_PREFIX)) is not None:
+        return Method(name, f"Agent + review, λ = {lam:g}", "repadapt", "agent", True, review_prob=lam)
+    if (lam := _lambda_in(name, AVERAGED_LAMBDA_PREFIX)) is not None:
+        averaged = METHODS["repadapt_averaged"]
+        label = f"Agent, E and G weights averaged (--policy.ema_decay=0.999) + review, λ = {lam:g}"
+        return Method(name, label, "repadapt", averaged.source, True, averaged.source_flags, review_prob=lam)
     raise KeyError(name)
 
 
