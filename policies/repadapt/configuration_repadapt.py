@@ -108,6 +108,10 @@ class RepAdaptConfig(PreTrainedConfig):
             (Yazici et al., ICLR 2019). Training still updates and uses the trained weights;
             only acting (``select_action``, ``embed``, the checkpoints' evaluation) reads the
             average, kept by ``torch.optim.swa_utils.AveragedModel`` and saved with the policy.
+            Measured at 0.999 (3 seeds, benchmarks/RESULTS.md): Door -> Hammer source 97.0 ->
+            100%, target 94.7 -> 100%, deterioration 1.7 points (0.3 at lambda 0.25); Window
+            unchanged at 100 / 100 / 0. Default 0 because every other row of the benchmarks was
+            measured without it.
         optimizer_betas: Adam betas.
         optimizer_weight_decay: Adam weight decay.
         optimizer_grad_clip_norm: Gradient clipping norm applied by the trainer (0 disables).
