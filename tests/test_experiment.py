@@ -95,6 +95,7 @@ def test_same_command_again_resumes_without_redoing_anything(finished):
         ("--preset=fast", "--preset must be one of default, paper"),
         ("--lambdas=[0.2,2]", "--lambdas must lie in [0, 1], got [2.0]"),
         ("--methods=[repadapt_lambda7]", "--methods: unknown ['repadapt_lambda7']"),
+        ("--methods=[bc_review_lambda2]", "--methods: unknown ['bc_review_lambda2']"),
     ],
 )
 def test_bad_flags_give_one_line_errors(flag, message, tmp_path, capsys):
@@ -114,12 +115,18 @@ def test_a_lambda_sweep_and_the_paper_preset_resume_into_the_same_report(finishe
     out, _ = finished
     more = {
         **TINY,
-        "methods": [*TINY["methods"], "repadapt_paper", "repadapt_cosine", "repadapt_averaged"],
+        "methods": [
+            *TINY["methods"],
+            "repadapt_paper",
+            "repadapt_cosine",
+            "repadapt_averaged",
+            "bc_review_lambda0.5",
+        ],
         "lambdas": [0.5],
     }
     results = run_experiment(ExperimentConfig(output_dir=str(out), **more), progress=False)
     ran = results["this_run"]["stages_run"]
-    new = ("lambda0.5", "paper", "cosine", "averaged")
+    new = ("lambda0.5", "paper", "cosine", "averaged")  # bc_review_lambda0.5 reuses bc_review's source
     assert ran and all(any(k in stage for k in new) for stage in ran), ran
     averaged = next((out / "work/seed0/adapt/repadapt_averaged").rglob("model.safetensors"))
     assert json.loads((averaged.parent / "config.json").read_text())["ema_decay"] == 0.999
@@ -129,12 +136,16 @@ def test_a_lambda_sweep_and_the_paper_preset_resume_into_the_same_report(finishe
     assert cosine["policy"]["lr_schedule"] == "cosine" and cosine["scheduler"]["num_warmup_steps"] == 0
     methods = results["seeds"]["0"]["methods"]
     assert methods["repadapt_lambda0.5"]["adapt"]["review_prob"] == 0.5
+    assert methods["bc_review_lambda0.5"]["adapt"]["review_prob"] == 0.5
     assert methods["repadapt_paper"]["adapt"]["review_prob"] == 0.1
     paper_cfg = json.loads(next((out / "work/seed0/train/paper").rglob("config.json")).read_text())
     assert paper_cfg["bc_weight"] == 0.0 and paper_cfg["discriminator_input"] == "action"
     report = (out / "report.md").read_text()
     assert "## λ sweep" in report and "| 0.5 | 1 |" in report
     assert "| Agent, the paper's losses as written (preset paper) + review |" in report
+    table3 = report.split("## Table 3")[1].split("## Table 4")[0]
+    bc, bc_half = "| Behaviour cloning + review (λ) |", "| Behaviour cloning + review, λ = 0.5 |"
+    assert table3.index(bc) < table3.index(bc_half)
     assert (out / "lambda_sweep.png").stat().st_size > 1000
 
 

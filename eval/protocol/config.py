@@ -224,7 +224,8 @@ METHODS: dict[str, Method] = {
 
 
 LAMBDA_PREFIX = "repadapt_lambda"
-AVERAGED_LAMBDA_PREFIX = "repadapt_averaged_lambda"
+# Other methods at another λ, from the same source: ``<prefix><λ>``.
+LAMBDA_VARIANTS = {"repadapt_averaged_lambda": "repadapt_averaged", "bc_review_lambda": "bc_review"}
 ABLATIONS = ("no_contrastive", "no_adversarial")
 
 
@@ -243,17 +244,26 @@ def _lambda_in(name: str, prefix: str) -> float | None:
     return lam if 0.0 <= lam <= 1.0 else None
 
 
+def lambda_variant_of(name: str) -> str | None:
+    """The method that ``name`` runs at another λ (a ``LAMBDA_VARIANTS`` name), or None."""
+    for prefix, base in LAMBDA_VARIANTS.items():
+        if _lambda_in(name, prefix) is not None:
+            return base
+    return None
+
+
 def get_method(name: str) -> Method:
-    """A method by name: one of ``METHODS``, ``repadapt_lambda<λ>`` (the agent with that λ) or
-    ``repadapt_averaged_lambda<λ>`` (``repadapt_averaged`` with that λ, the same source)."""
+    """A method by name: one of ``METHODS``, ``repadapt_lambda<λ>`` (the agent with that λ, the
+    λ sweep) or a ``LAMBDA_VARIANTS`` name (that method with that λ, from the same source)."""
     if name in METHODS:
         return METHODS[name]
     if (lam := _lambda_in(name, LAMBDA_PREFIX)) is not None:
         return Method(name, f"Agent + review, λ = {lam:g}", "repadapt", "agent", True, review_prob=lam)
-    if (lam := _lambda_in(name, AVERAGED_LAMBDA_PREFIX)) is not None:
-        averaged = METHODS["repadapt_averaged"]
-        label = f"Agent, E and G weights averaged (--policy.ema_decay=0.999) + review, λ = {lam:g}"
-        return Method(name, label, "repadapt", averaged.source, True, averaged.source_flags, review_prob=lam)
+    for prefix, base_name in LAMBDA_VARIANTS.items():
+        if (lam := _lambda_in(name, prefix)) is not None:
+            base = METHODS[base_name]
+            label = f"{base.label.replace(' (λ)', '')}, λ = {lam:g}"
+            return Method(name, label, base.kind, base.source, True, base.source_flags, review_prob=lam)
     raise KeyError(name)
 
 

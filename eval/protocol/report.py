@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from eval.protocol import paper
-from eval.protocol.config import AVERAGED_LAMBDA_PREFIX, LAMBDA_PREFIX, get_method
+from eval.protocol.config import LAMBDA_PREFIX, get_method, lambda_variant_of
 
 TABLE_METHODS = [
     "repadapt",
@@ -62,12 +62,13 @@ def _lambda_of(name: str) -> float | None:
 def _methods(results: dict[str, Any]) -> list[str]:
     present = {m for s in results["seeds"].values() for m in s["methods"]}
     sweep = sorted((m for m in present if m.startswith(LAMBDA_PREFIX)), key=_lambda_of)
-    averaged = sorted(
-        (m for m in present if m.startswith(AVERAGED_LAMBDA_PREFIX)), key=lambda m: get_method(m).review_prob
-    )
-    table = [m for m in TABLE_METHODS if m in present]
-    after = table.index("repadapt_averaged") + 1 if "repadapt_averaged" in table else len(table)
-    return table[:after] + averaged + table[after:] + sweep
+    ordered = []
+    for m in TABLE_METHODS:  # each method, then itself at other λ
+        variants = sorted(
+            (v for v in present if lambda_variant_of(v) == m), key=lambda v: get_method(v).review_prob
+        )
+        ordered += ([m] if m in present else []) + variants
+    return ordered + sweep
 
 
 def summary_table(results: dict[str, Any]) -> dict[str, dict[str, Any]]:
