@@ -94,6 +94,7 @@ def test_lerobot_train_learns_a_source_then_adapts_to_a_target(data, tmp_path):
             *dataset_args("merged", data["merged"]),
             f"--output_dir={tmp_path / 'adapted'}",
             "--policy.review_prob=0.1",
+            "--policy.ema_decay=0.99",
             "--steps=100",
             "--batch_size=32",
             "--save_freq=100",
@@ -103,6 +104,9 @@ def test_lerobot_train_learns_a_source_then_adapts_to_a_target(data, tmp_path):
     pretrained = tmp_path / "adapted" / "checkpoints" / "last" / "pretrained_model"
     adapted = check_adapted(pretrained)
     assert adapted.config.review_prob == 0.1
+    # the average starts from the source's trained E and G and lerobot-train's policy.update() hook
+    # folds in every one of its 100 steps
+    assert int(load_file(pretrained / "model.safetensors")["averaged.n_averaged"]) == 101
     check_eval_path(pretrained, adapted)
 
 
