@@ -46,6 +46,7 @@ logger = logging.getLogger(__name__)
 
 MIN_STD = 1e-6  # a statistic below this is a constant feature: it is centred, not scaled
 AVERAGED_PREFIX = "averaged."  # state-dict keys of the weight average (``ema_decay`` > 0)
+AVERAGED_MODULE_PREFIX = AVERAGED_PREFIX + "module."  # its E and G, as "averaged.module.encoder..."
 
 
 def acting_part(model: RepAdaptNetworks) -> nn.ModuleDict:
@@ -391,15 +392,14 @@ def _fit_weight_average(model: RepAdaptPolicy, state: dict[str, Tensor]) -> dict
     if model.averaged is None:
         if averaged:
             logger.info("repadapt: ema_decay=0, continuing from the checkpoint's averaged E and G")
-            module = AVERAGED_PREFIX + "module."
+            prefix = AVERAGED_MODULE_PREFIX
             state.update(
-                {"model." + k[len(module) :]: v for k, v in averaged.items() if k.startswith(module)}
+                {"model." + k[len(prefix) :]: v for k, v in averaged.items() if k.startswith(prefix)}
             )
         return state
     if not averaged:
-        module = AVERAGED_PREFIX + "module."
         averaged = {
-            module + k[len("model.") :]: v
+            AVERAGED_MODULE_PREFIX + k[len("model.") :]: v
             for k, v in state.items()
             if k.startswith(("model.encoder.", "model.generator."))
         }

@@ -300,6 +300,7 @@ def train(cfg: TrainPipelineConfig) -> Path:
     step = 0
     if cfg.resume:
         step, optimizer, scheduler = load_training_state(cfg.checkpoint_path, optimizer, scheduler)
+    trained = [p for group in optimizer.param_groups for p in group["params"]]  # not the weight average
     sampler = EpochSampler(len(data), cfg.batch_size, cfg.seed or 0, start_step=step)
     logger.info(
         f"repadapt-train: {len(data)} frames of tasks {data.task_names}, policy tasks "
@@ -319,7 +320,7 @@ def train(cfg: TrainPipelineConfig) -> Path:
         check_finite_loss(loss_value, logs, step + 1, Path(cfg.output_dir))
         loss.backward()
         if grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip, foreach=True)
+            torch.nn.utils.clip_grad_norm_(trained, grad_clip, foreach=True)
         optimizer.step()
         optimizer.zero_grad(set_to_none=True)
         policy.update()
