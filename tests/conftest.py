@@ -35,6 +35,18 @@ def recorded(tmp_path_factory):
     return get
 
 
+@pytest.fixture(scope="session")
+def pendulum_and_merged(tmp_path_factory):
+    """Tiny policy datasets, made once a session and only read: {"pendulum": root, "merged": root}
+    (3 pendulum episodes; 3 pendulum and 2 cartpole merged; 40 frames each)."""
+    from policy_fixtures import make_merged_dataset, make_pendulum_dataset
+
+    root = tmp_path_factory.mktemp("pendulum-and-merged")
+    pendulum, _ = make_pendulum_dataset(root / "pendulum", n_episodes=3, steps=40)
+    merged, _ = make_merged_dataset(root / "merged", n_pendulum=3, n_cartpole=2, steps=40)
+    return {"pendulum": pendulum, "merged": merged}
+
+
 @pytest.fixture(scope="module")
 def one_torch_thread():
     """Small networks on a shared 2-core machine: one thread is faster and far steadier under load."""

@@ -11,7 +11,7 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature, PreTrainedConfig
 from lerobot.policies import make_pre_post_processors
 from lerobot.policies.factory import get_policy_class
-from policy_fixtures import fast_train_config, make_merged_dataset, make_pendulum_dataset
+from policy_fixtures import fast_train_config
 from safetensors.torch import load_file
 
 from policies.repadapt import train_fast
@@ -32,14 +32,6 @@ LEROBOT_TRAIN_TIMEOUT_S = 900  # a guard against a hang, not a speed check (spee
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-
-
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    root = tmp_path_factory.mktemp("e2e")
-    pendulum, _ = make_pendulum_dataset(root / "pendulum", n_episodes=3, steps=40)
-    merged, _ = make_merged_dataset(root / "merged", n_pendulum=3, n_cartpole=2, steps=40)
-    return {"pendulum": pendulum, "merged": merged}
 
 
 def dataset_args(name: str, root: Path) -> list[str]:
@@ -73,11 +65,11 @@ def check_adapted(pretrained: Path) -> RepAdaptPolicy:
 
 
 @pytest.mark.slow
-def test_lerobot_train_learns_a_source_then_adapts_to_a_target(data, tmp_path):
+def test_lerobot_train_learns_a_source_then_adapts_to_a_target(pendulum_and_merged, tmp_path):
     lerobot_train(
         [
             "--policy.type=repadapt",
-            *dataset_args("pendulum", data["pendulum"]),
+            *dataset_args("pendulum", pendulum_and_merged["pendulum"]),
             f"--output_dir={tmp_path / 'source'}",
             "--steps=100",
             "--batch_size=32",
@@ -91,7 +83,7 @@ def test_lerobot_train_learns_a_source_then_adapts_to_a_target(data, tmp_path):
     lerobot_train(
         [
             f"--policy.path={source}",
-            *dataset_args("merged", data["merged"]),
+            *dataset_args("merged", pendulum_and_merged["merged"]),
             f"--output_dir={tmp_path / 'adapted'}",
             "--policy.review_prob=0.1",
             "--policy.ema_decay=0.99",
@@ -137,12 +129,12 @@ def repadapt_train(monkeypatch, args: list[str]) -> None:
     train_fast.main()
 
 
-def test_repadapt_train_learns_a_source_then_adapts_to_a_target(data, tmp_path, monkeypatch):
+def test_repadapt_train_learns_a_source_then_adapts_to_a_target(pendulum_and_merged, tmp_path, monkeypatch):
     repadapt_train(
         monkeypatch,
         [
             "--policy.type=repadapt",
-            *dataset_args("pendulum", data["pendulum"]),
+            *dataset_args("pendulum", pendulum_and_merged["pendulum"]),
             f"--output_dir={tmp_path / 'source'}",
             "--steps=200",
             "--batch_size=64",
@@ -161,7 +153,7 @@ def test_repadapt_train_learns_a_source_then_adapts_to_a_target(data, tmp_path, 
         monkeypatch,
         [
             f"--policy.path={source}",
-            *dataset_args("merged", data["merged"]),
+            *dataset_args("merged", pendulum_and_merged["merged"]),
             f"--output_dir={tmp_path / 'adapted'}",
             "--policy.review_prob=0.5",
             "--steps=100",
@@ -181,14 +173,14 @@ def test_repadapt_train_learns_a_source_then_adapts_to_a_target(data, tmp_path, 
     assert step["step"] == 150
 
 
-def test_repadapt_train_with_the_same_seed_gives_the_same_weights(data, tmp_path, monkeypatch):
+def test_repadapt_train_with_the_same_seed_gives_the_same_weights(pendulum_and_merged, tmp_path, monkeypatch):
     weights = []
     for run in ("a", "b"):
         repadapt_train(
             monkeypatch,
             [
                 "--policy.type=repadapt",
-                *dataset_args("merged", data["merged"]),
+                *dataset_args("merged", pendulum_and_merged["merged"]),
                 f"--output_dir={tmp_path / run}",
                 "--steps=30",
                 "--batch_size=32",
@@ -202,10 +194,10 @@ def test_repadapt_train_with_the_same_seed_gives_the_same_weights(data, tmp_path
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
 
 
-def test_train_function_runs_source_and_adaptation_from_python(data, tmp_path):
+def test_train_function_runs_source_and_adaptation_from_python(pendulum_and_merged, tmp_path):
     def run(policy, dataset: str, out: str) -> Path:
         cfg = fast_train_config(
-            f"local/{dataset}", data[dataset], policy, tmp_path / out, steps=20, log_freq=10
+            f"local/{dataset}", pendulum_and_merged[dataset], policy, tmp_path / out, steps=20, log_freq=10
         )
         return train_fast.train(cfg)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 from lerobot.configs import PreTrainedConfig
-from policy_fixtures import fast_train_config, make_merged_dataset, make_pendulum_dataset
+from policy_fixtures import fast_train_config
 
 from policies.repadapt import train_fast
 from policies.repadapt.configuration_repadapt import RepAdaptConfig
@@ -13,16 +13,10 @@ from policies.repadapt.inference import RepAdaptInference
 from policies.repadapt.modeling_repadapt import RepAdaptPolicy
 
 
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    root = tmp_path_factory.mktemp("ema")
-    pendulum, _ = make_pendulum_dataset(root / "pendulum", n_episodes=3, steps=40)
-    merged, _ = make_merged_dataset(root / "merged", n_pendulum=3, n_cartpole=2, steps=40)
-    return {"pendulum": pendulum, "merged": merged}
-
-
-def train(policy, data, dataset: str, out, steps: int = 30):
-    cfg = fast_train_config(f"local/{dataset}", data[dataset], policy, out, steps=steps, log_freq=0)
+def train(policy, pendulum_and_merged, dataset: str, out, steps: int = 30):
+    cfg = fast_train_config(
+        f"local/{dataset}", pendulum_and_merged[dataset], policy, out, steps=steps, log_freq=0
+    )
     return train_fast.train(cfg)
 
 
@@ -43,11 +37,11 @@ def test_ema_decay_must_lie_in_unit_interval():
         RepAdaptConfig(ema_decay=-0.1)
 
 
-def test_average_follows_the_ema_formula_and_is_not_optimised(data, tmp_path):
+def test_average_follows_the_ema_formula_and_is_not_optimised(pendulum_and_merged, tmp_path):
     decay = 0.9
     source = train(
         RepAdaptConfig(device="cpu", push_to_hub=False, hidden_dim=32, ema_decay=decay),
-        data,
+        pendulum_and_merged,
         "pendulum",
         tmp_path / "s",
         steps=2,
@@ -71,26 +65,23 @@ def test_average_follows_the_ema_formula_and_is_not_optimised(data, tmp_path):
     assert int(policy.averaged.n_averaged) == 3
 
 
-def test_the_average_acts_and_round_trips_through_the_checkpoint(data, tmp_path):
+def test_the_average_acts_and_round_trips_through_the_checkpoint(pendulum_and_merged, tmp_path):
     cfg = RepAdaptConfig(device="cpu", push_to_hub=False, hidden_dim=32, ema_decay=0.95)
-    policy = RepAdaptPolicy.from_pretrained(train(cfg, data, "pendulum", tmp_path / "s", steps=40))
+    policy = RepAdaptPolicy.from_pretrained(
+        train(cfg, pendulum_and_merged, "pendulum", tmp_path / "s", steps=40)
+    )
     batch = states()
     encoder, generator = policy.acting_networks()
     assert encoder is policy.averaged.module["encoder"]
+    ids = policy.task_ids(batch["task"], 16, 3)
+    norm_state = policy.normalize_state(batch["observation.state"], ids)[0]
     with torch.no_grad():
-        averaged_action = generator(
-            encoder(
-                policy.normalize_state(batch["observation.state"], policy.task_ids(batch["task"], 16, 3))[0]
-            )
-        )
-        trained_action = policy.model.act(
-            policy.normalize_state(batch["observation.state"], policy.task_ids(batch["task"], 16, 3))[0]
-        )
+        averaged_action = generator(encoder(norm_state))
+        trained_action = policy.model.act(norm_state)
+        averaged_embedding = encoder(norm_state)
     assert not torch.allclose(averaged_action, trained_action)  # 40 steps apart: the average lags
     action = policy.select_action(batch)
-    torch.testing.assert_close(
-        action, policy.unnormalize_action(averaged_action, policy.task_ids(batch["task"], 16, 3))
-    )
+    torch.testing.assert_close(action, policy.unnormalize_action(averaged_action, ids))
     numpy_copy = RepAdaptInference.from_policy(policy)
     torch.testing.assert_close(
         torch.from_numpy(numpy_copy.act(batch["observation.state"].numpy(), "pendulum")),
@@ -98,15 +89,12 @@ def test_the_average_acts_and_round_trips_through_the_checkpoint(data, tmp_path)
         rtol=1e-5,
         atol=1e-5,
     )
-    torch.testing.assert_close(
-        policy.embed(batch["observation.state"], "pendulum"),
-        encoder(policy.normalize_state(batch["observation.state"], policy.task_ids("pendulum", 16, 3))[0]),
-    )
+    torch.testing.assert_close(policy.embed(batch["observation.state"], "pendulum"), averaged_embedding)
 
 
-def test_adaptation_starts_from_the_source_average_and_acts_as_the_source(data, tmp_path):
+def test_adaptation_starts_from_the_source_average_and_acts_as_the_source(pendulum_and_merged, tmp_path):
     cfg = RepAdaptConfig(device="cpu", push_to_hub=False, hidden_dim=32, ema_decay=0.95)
-    source_dir = train(cfg, data, "pendulum", tmp_path / "s", steps=40)
+    source_dir = train(cfg, pendulum_and_merged, "pendulum", tmp_path / "s", steps=40)
     source = RepAdaptPolicy.from_pretrained(source_dir)
     batch = states()
     expected = source.select_action(batch)
@@ -115,7 +103,7 @@ def test_adaptation_starts_from_the_source_average_and_acts_as_the_source(data, 
     adapt_cfg.pretrained_path = source_dir
     from lerobot.datasets import LeRobotDatasetMetadata
 
-    meta = LeRobotDatasetMetadata("local/merged", root=data["merged"])
+    meta = LeRobotDatasetMetadata("local/merged", root=pendulum_and_merged["merged"])
     grown = RepAdaptPolicy.from_pretrained(source_dir, config=adapt_cfg, dataset_meta=meta)
     assert grown.config.target_tasks == ["cartpole"]
     padded = {
@@ -124,14 +112,16 @@ def test_adaptation_starts_from_the_source_average_and_acts_as_the_source(data, 
     }
     torch.testing.assert_close(grown.select_action(padded), expected, rtol=0, atol=0)
 
-    adapted = RepAdaptPolicy.from_pretrained(train(adapt_cfg, data, "merged", tmp_path / "a", steps=10))
+    adapted = RepAdaptPolicy.from_pretrained(
+        train(adapt_cfg, pendulum_and_merged, "merged", tmp_path / "a", steps=10)
+    )
     assert int(adapted.averaged.n_averaged) == int(source.averaged.n_averaged) + 10
 
 
-def test_switching_the_average_on_or_off_at_load(data, tmp_path):
+def test_switching_the_average_on_or_off_at_load(pendulum_and_merged, tmp_path):
     plain_dir = train(
         RepAdaptConfig(device="cpu", push_to_hub=False, hidden_dim=32),
-        data,
+        pendulum_and_merged,
         "pendulum",
         tmp_path / "plain",
         steps=20,
@@ -145,7 +135,7 @@ def test_switching_the_average_on_or_off_at_load(data, tmp_path):
 
     averaged_dir = train(
         RepAdaptConfig(device="cpu", push_to_hub=False, hidden_dim=32, ema_decay=0.9),
-        data,
+        pendulum_and_merged,
         "pendulum",
         tmp_path / "avg",
         steps=20,
